@@ -1,0 +1,38 @@
+# kartrl — everything a fresh machine needs goes through these targets.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+# The CPU build of PyTorch (on this project's machines it lies on disk). Users with a GPU
+# can run `make install TORCH=torch` to take the default (CUDA) build instead.
+TORCH  ?= torch==2.13.0
+
+.PHONY: install test lint format demo bench clean
+
+install: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q "$(TORCH)"
+	$(BIN)/pip install -q -e ".[dev,carracing,video]"
+	touch $@
+
+test: install
+	$(BIN)/pytest -q
+
+lint: install
+	$(BIN)/ruff check kartrl tests benchmarks
+	$(BIN)/ruff format --check kartrl tests benchmarks
+
+format: install
+	$(BIN)/ruff check --fix kartrl tests benchmarks
+	$(BIN)/ruff format kartrl tests benchmarks
+
+demo: install
+	$(BIN)/kartrl race --agent expert --track all --episodes 3
+
+bench: install
+	$(BIN)/python benchmarks/env_throughput.py
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
