@@ -9,9 +9,11 @@ A :class:`Config` groups four sections, one per box of the design: :class:`EnvCo
     priority, gamma 0.9, RMSProp, epsilon 1.0 -> 0.1, target copy every N episodes). Meant for a
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
 ``cpu`` (default)
-    Same kernels, strides, heads and sequence scheme, but 60x80 input, narrower channels
+    Same kernels, strides, heads and sequence scheme, but 72x136 grey input, narrower channels
     (16-32-32-64) and an LSTM of 128, so that env + actor + learner run at a few hundred env
-    steps/s on two cores.
+    steps/s on two cores. 72x136 is chosen so that the stride-4 convs and the pools tile the
+    whole frame (at 60x80 conv2 would never see the bottom 40% of the image, at 72x96 the right
+    quarter) and the final 1x2 map keeps left and right apart; see :mod:`kartrl.model`.
 ``tiny``
     A few-second configuration for tests.
 
@@ -66,8 +68,8 @@ class EnvConfig:
     """
 
     track: str = "farm"
-    obs_height: int = 60
-    obs_width: int = 80
+    obs_height: int = 72
+    obs_width: int = 136
     frame_skip: int = 4
     action_set: str = "paper"
     max_episode_steps: int | None = None
@@ -287,7 +289,7 @@ def _cpu() -> Config:
 def _tiny() -> Config:
     return Config(
         preset="tiny",
-        env=EnvConfig(obs_height=24, obs_width=32, max_episode_steps=50),
+        env=EnvConfig(obs_height=36, obs_width=36, max_episode_steps=50),
         model=ModelConfig(channels=(4, 8, 8, 8), lstm_hidden=16),
         replay=ReplayConfig(capacity=400, seq_len=6, burn_in=2),
         train=TrainConfig(

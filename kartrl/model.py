@@ -1,0 +1,270 @@
+"""The deep recurrent Q-network of Chen et al., for any grey input size (H, W).
+
+Architecture
+------------
+Four conv blocks ``conv1 .. conv4`` (named modules, each a :class:`ConvBlock`):
+
+======  ======  ======  =======  ======================================
+block   kernel  stride  padding  then
+======  ======  ======  =======  ======================================
+conv1   8x8     4       0        batch norm, ReLU, 2x2 max-pool (*)
+conv2   4x4     4       0        batch norm, ReLU, 2x2 max-pool (*)
+conv3   3x3     1       1        batch norm, ReLU, 2x2 max-pool (*)
+conv4   3x3     1       1        batch norm, ReLU, 2x2 max-pool (*)
+======  ======  ======  =======  ======================================
+
+(*) a block pools only while its conv output is at least 2x2 (the paper pools after every layer,
+which at 240x320 would leave nothing). The 3x3 layers are padded so they keep their map size.
+Pools record their switches (``return_indices=True``) so a Zeiler-Fergus deconvnet can unpool
+(:meth:`ConvBlock.forward_with_switches`).
+
+Resulting shapes (C x H x W after each block):
+
+* ``paper`` preset, 240x320, channels 32-64-128-256:
+  conv1 32x59x79 -> pool 32x29x39; conv2 64x7x9 -> pool 64x3x4; conv3 128x3x4 -> pool 128x1x2;
+  conv4 256x1x2 (no pool). Features: 512.
+* ``cpu`` preset, 72x136, channels 16-32-32-64:
+  conv1 16x17x33 -> pool 16x8x16; conv2 32x2x4 -> pool 32x1x2; conv3 32x1x2 (no pool);
+  conv4 64x1x2. Features: 128.
+* ``tiny`` preset, 36x36, channels 4-8-8-8:
+  conv1 4x8x8 -> pool 4x4x4; conv2 8x1x1; conv3 8x1x1; conv4 8x1x1. Features: 8.
+
+Stride-4 layers and pools drop the rows/columns that do not fill a whole window, so some sizes
+leave parts of the frame unseen: at 60x80, conv2 reads only the top 4 of 7 pooled rows; at
+72x96 it misses the right 3 of 11 columns. The cpu and tiny sizes tile the frame exactly.
+
+:func:`conv_shapes` computes these for any size; inputs smaller than 36 pixels on a side (with
+pooling) are rejected because conv2's 4x4 kernel would not fit.
+
+There is no fully connected layer before the LSTM: the flattened conv map feeds it directly.
+
+Heads (``ModelConfig.head``)
+----------------------------
+``paper``  LSTM -> Linear -> V (one value per action); conv features -> Linear -> softmax -> A;
+           Q = V * A element-wise (the paper's "V(s,a)^T * A(s,a)", one Q per action).
+``plain``  LSTM -> Linear -> Q.
+``dueling`` LSTM -> Linear -> V (scalar) and Linear -> advantage; Q = V + adv - mean(adv).
+
+Batch norm and recurrence
+-------------------------
+The conv part folds time into the batch: a (B, T, H, W) input runs through the convs as B*T
+images, so in training mode the batch statistics are taken over all B*T frames of a minibatch.
+The actor steps one frame at a time; a batch of one frame has no useful statistics, so the actor
+runs the network in **eval mode** (running statistics), and so does the target network. The
+learner's online network is in train mode during updates.
+
+Inputs: uint8 frames are scaled by 1/255; float frames are used as given (expected in [0, 1]).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from kartrl.config import ModelConfig
+
+__all__ = ["ConvBlock", "DRQN", "LayerShape", "LSTMState", "conv_shapes", "build_model"]
+
+KERNELS = (8, 4, 3, 3)
+STRIDES = (4, 4, 1, 1)
+PADDINGS = (0, 0, 1, 1)
+
+LSTMState = tuple[torch.Tensor, torch.Tensor]
+"""``(h, c)``, each of shape ``(1, B, hidden)``."""
+
+
+@dataclass(frozen=True)
+class LayerShape:
+    """Shapes through one block: ``conv`` (C, H, W) after the conv, ``out`` after pooling."""
+
+    name: str
+    conv: tuple[int, int, int]
+    pooled: bool
+    out: tuple[int, int, int]
+
+
+def conv_shapes(
+    obs_shape: tuple[int, int],
+    channels: tuple[int, ...] = (32, 64, 128, 256),
+    pool: bool = True,
+) -> list[LayerShape]:
+    """The (C, H, W) shapes through conv1..conv4 for an ``(H, W)`` input.
+
+    Raises:
+        ValueError: when a kernel does not fit its input map.
+    """
+    h, w = obs_shape
+    shapes = []
+    for i, (c, k, s, p) in enumerate(zip(channels, KERNELS, STRIDES, PADDINGS, strict=True)):
+        if h + 2 * p < k or w + 2 * p < k:
+            raise ValueError(
+                f"input {obs_shape} is too small: conv{i + 1} ({k}x{k}) gets a {h}x{w} map"
+            )
+        h, w = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
+        conv = (c, h, w)
+        pooled = pool and h >= 2 and w >= 2
+        if pooled:
+            h, w = h // 2, w // 2
+        shapes.append(LayerShape(f"conv{i + 1}", conv, pooled, (c, h, w)))
+    return shapes
+
+
+class ConvBlock(nn.Module):
+    """Conv -> (batch norm) -> ReLU -> (2x2 max-pool with switches)."""
+
+    def __init__(
+        self, c_in: int, c_out: int, kernel: int, stride: int, padding: int, bn: bool, pool: bool
+    ):
+        super().__init__()
+        self.conv = nn.Conv2d(c_in, c_out, kernel, stride, padding, bias=not bn)
+        self.bn = nn.BatchNorm2d(c_out) if bn else nn.Identity()
+        self.relu = nn.ReLU()
+        self.pool = nn.MaxPool2d(2, return_indices=True) if pool else None
+
+    def forward_with_switches(
+        self, x: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Size]:
+        """Output, pooling switches (``None`` without a pool) and the pre-pool size.
+
+        The pre-pool size is what ``nn.MaxUnpool2d(2)(y, switches, output_size=size)`` needs.
+        """
+        y = self.relu(self.bn(self.conv(x)))
+        size = y.shape
+        if self.pool is None:
+            return y, None, size
+        y, switches = self.pool(y)
+        return y, switches, size
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.forward_with_switches(x)[0]
+
+
+class DRQN(nn.Module):
+    """Conv stack -> LSTM -> Q head; see the module docstring.
+
+    Args:
+        obs_shape: ``(H, W)`` of the grey input frames.
+        n_actions: number of discrete actions.
+        cfg: the model section of the config.
+    """
+
+    def __init__(self, obs_shape: tuple[int, int], n_actions: int, cfg: ModelConfig):
+        super().__init__()
+        self.obs_shape = tuple(obs_shape)
+        self.n_actions = n_actions
+        self.cfg = cfg
+        self.shapes = conv_shapes(self.obs_shape, cfg.channels, cfg.pool)
+        c_in = 1
+        for i, shape in enumerate(self.shapes):
+            block = ConvBlock(
+                c_in, shape.conv[0], KERNELS[i], STRIDES[i], PADDINGS[i], cfg.batch_norm,
+                shape.pooled,
+            )  # fmt: skip
+            self.add_module(shape.name, block)
+            c_in = shape.conv[0]
+        c, h, w = self.shapes[-1].out
+        self.feature_dim = c * h * w
+        self.hidden = cfg.lstm_hidden
+        self.lstm = nn.LSTM(self.feature_dim, self.hidden, batch_first=True)
+        if cfg.head == "paper":
+            self.value = nn.Linear(self.hidden, n_actions)
+            self.attention = nn.Linear(self.feature_dim, n_actions)
+        elif cfg.head == "plain":
+            self.value = nn.Linear(self.hidden, n_actions)
+        elif cfg.head == "dueling":
+            self.value = nn.Linear(self.hidden, 1)
+            self.advantage = nn.Linear(self.hidden, n_actions)
+        else:
+            raise ValueError(f"unknown head {cfg.head!r}")
+
+    @property
+    def conv_blocks(self) -> list[ConvBlock]:
+        """``[conv1, conv2, conv3, conv4]``."""
+        return [self.conv1, self.conv2, self.conv3, self.conv4]
+
+    def initial_state(self, batch_size: int = 1, device: torch.device | str | None = None):
+        """Zero LSTM state ``(h, c)`` for ``batch_size`` sequences."""
+        device = device if device is not None else next(self.parameters()).device
+        zeros = torch.zeros(1, batch_size, self.hidden, device=device)
+        return zeros, zeros.clone()
+
+    def features(self, frames: torch.Tensor) -> torch.Tensor:
+        """Flattened conv features of ``(N, H, W)`` frames: ``(N, feature_dim)``."""
+        x = frames.float() / 255.0 if frames.dtype == torch.uint8 else frames.float()
+        x = x.unsqueeze(1)
+        for block in self.conv_blocks:
+            x = block(x)
+        return x.flatten(1)
+
+    def forward(
+        self, obs: torch.Tensor, state: LSTMState | None = None, burn_in: int = 0
+    ) -> tuple[torch.Tensor, LSTMState]:
+        """Q values of a batch of frame sequences.
+
+        Args:
+            obs: ``(B, T, H, W)`` uint8 or float frames.
+            state: initial ``(h, c)``, each ``(1, B, hidden)``; ``None`` is the zero state.
+            burn_in: the first ``burn_in`` steps only warm the LSTM: they run without gradient
+                and the state after them is detached (R2D2); their Q values are still returned.
+
+        Returns:
+            ``(q, state)``: Q of shape ``(B, T, n_actions)`` and the LSTM state after step T.
+        """
+        b, t = obs.shape[:2]
+        feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
+        if state is None:
+            state = self.initial_state(b, obs.device)
+        if not self.cfg.recurrent:
+            out, _ = self.lstm(feats.reshape(b * t, 1, -1))
+            out = out.view(b, t, -1)
+        elif burn_in > 0:
+            with torch.no_grad():
+                warm, state = self.lstm(feats[:, :burn_in].detach(), state)
+            state = (state[0].detach(), state[1].detach())
+            rest, state = self.lstm(feats[:, burn_in:], state)
+            out = torch.cat([warm, rest], dim=1)
+        else:
+            out, state = self.lstm(feats, state)
+        return self._head(out, feats), state
+
+    def _head(self, out: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        head = self.cfg.head
+        if head == "paper":
+            return self.value(out) * torch.softmax(self.attention(feats), dim=-1)
+        if head == "plain":
+            return self.value(out)
+        adv = self.advantage(out)
+        return self.value(out) + adv - adv.mean(dim=-1, keepdim=True)
+
+    def head_parts(self, obs: torch.Tensor, state: LSTMState | None = None):
+        """For the ``paper`` head: ``(V, A)`` with ``Q = V * A``; for analysis and tests."""
+        if self.cfg.head != "paper":
+            raise ValueError("head_parts is only defined for the paper head")
+        b, t = obs.shape[:2]
+        feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
+        if state is None:
+            state = self.initial_state(b, obs.device)
+        out, _ = self.lstm(feats, state)
+        return self.value(out), torch.softmax(self.attention(feats), dim=-1)
+
+    @torch.no_grad()
+    def step(
+        self, frame: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[torch.Tensor, LSTMState]:
+        """One step for the actor: ``(H, W)`` or ``(B, H, W)`` frames -> Q ``(B, n_actions)``.
+
+        Runs without gradient; call it with the network in eval mode (see the module docstring).
+        """
+        if frame.dim() == 2:
+            frame = frame.unsqueeze(0)
+        q, state = self.forward(frame.unsqueeze(1), state)
+        if not self.cfg.recurrent:
+            state = self.initial_state(frame.shape[0], frame.device)
+        return q[:, 0], state
+
+
+def build_model(obs_shape: tuple[int, int], n_actions: int, cfg: ModelConfig) -> DRQN:
+    """The DRQN for this input size, action count and model config."""
+    return DRQN(obs_shape, n_actions, cfg)
