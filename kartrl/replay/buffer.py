@@ -1,0 +1,102 @@
+"""``SequenceReplay``: the frame store and the sequence sampler behind one small interface."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kartrl.config import ReplayConfig
+from kartrl.replay.batch import SequenceBatch
+from kartrl.replay.frame_store import FrameStore
+from kartrl.replay.sampler import SequenceSampler
+
+__all__ = ["SequenceReplay"]
+
+
+class SequenceReplay:
+    """Sequence replay built from a :class:`~kartrl.config.ReplayConfig`.
+
+    The actor calls :meth:`add` for every step and :meth:`add_last` with the final frame of an
+    episode; the learner calls :meth:`sample` and, for ``td`` priority, :meth:`update_priorities`.
+    :meth:`state_dict` returns a flat ``{"store/obs": array, ..., "sampler/leaves": array}`` dict
+    of numpy arrays and scalars that maps one-to-one onto HDF5 datasets.
+
+    Args:
+        cfg: replay section of the config.
+        obs_shape: ``(H, W)`` of the frames.
+        hidden_size: the model's LSTM size (stored only when ``cfg.initial_state == "stored"``).
+    """
+
+    def __init__(self, cfg: ReplayConfig, obs_shape: tuple[int, int], hidden_size: int = 0):
+        self.cfg = cfg
+        stored = cfg.initial_state == "stored"
+        self.store = FrameStore(cfg.capacity, obs_shape, hidden_size if stored else 0)
+        self.sampler = SequenceSampler(
+            self.store,
+            cfg.seq_len,
+            cfg.burn_in,
+            priority=cfg.priority,
+            priority_eps=cfg.priority_eps,
+            alpha=cfg.alpha,
+            td_eta=cfg.td_eta,
+            stored_state=stored,
+        )
+
+    @property
+    def stores_state(self) -> bool:
+        """Whether the actor should pass its LSTM state with each frame."""
+        return self.store.hidden_size > 0
+
+    def __len__(self) -> int:
+        """Frames currently held."""
+        return len(self.store)
+
+    @property
+    def num_sequences(self) -> int:
+        """Sequence starts that can be sampled."""
+        return self.sampler.num_valid
+
+    def add(
+        self,
+        obs: np.ndarray,
+        action: int,
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+        episode_start: bool,
+        hidden: np.ndarray | None = None,
+    ) -> None:
+        """Store one step; see :meth:`FrameStore.add`."""
+        slot = self.store.add(obs, action, reward, terminated, truncated, episode_start, hidden)
+        self.sampler.on_add(slot)
+
+    def add_last(self, obs: np.ndarray, hidden: np.ndarray | None = None) -> None:
+        """Store the final frame of the episode that just ended."""
+        self.sampler.on_add(self.store.add_last(obs, hidden))
+
+    def sample(self, batch_size: int, rng: np.random.Generator, beta: float = 1.0) -> SequenceBatch:
+        """A minibatch of sequences; ``beta`` is the importance-sampling exponent (``td``)."""
+        return self.sampler.sample(batch_size, rng, beta)
+
+    def update_priorities(self, batch: SequenceBatch, abs_td: np.ndarray) -> None:
+        """Feed back per-step ``|TD error|`` ``(N, L)`` of ``batch`` (``td`` priority only)."""
+        self.sampler.update_priorities(
+            batch.starts.cpu().numpy(),
+            batch.start_ids.cpu().numpy(),
+            abs_td,
+            batch.loss_mask.cpu().numpy(),
+        )
+
+    def state_dict(self) -> dict[str, np.ndarray | int | float | bool]:
+        """Flat dict of arrays and scalars under ``store/`` and ``sampler/``."""
+        out: dict = {f"store/{k}": v for k, v in self.store.state_dict().items()}
+        out.update({f"sampler/{k}": v for k, v in self.sampler.state_dict().items()})
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from :meth:`state_dict` (e.g. read back from HDF5)."""
+        self.store.load_state_dict(
+            {k[len("store/") :]: v for k, v in state.items() if k.startswith("store/")}
+        )
+        self.sampler.load_state_dict(
+            {k[len("sampler/") :]: v for k, v in state.items() if k.startswith("sampler/")}
+        )
