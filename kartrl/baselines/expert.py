@@ -24,8 +24,13 @@ class ExpertDriver:
         grip_margin: fraction of the kart's grip the expert uses in bends.
     """
 
-    def __init__(self, track: Track, params: KartParams | None = None,
-                 lookahead: tuple[float, float] = (4.0, 0.4), grip_margin: float = 0.85):
+    def __init__(
+        self,
+        track: Track,
+        params: KartParams | None = None,
+        lookahead: tuple[float, float] = (4.0, 0.4),
+        grip_margin: float = 0.85,
+    ):
         self.track = track
         self.params = params or KartParams()
         self.lookahead = lookahead
@@ -43,7 +48,7 @@ class ExpertDriver:
         self._index = None
 
     def act(self, pose) -> np.ndarray:
-        """The controller vector ``[stick x, stick y, A, B, R]`` for ``pose = (x, y, heading, speed)``."""
+        """The controller ``[stick x, stick y, A, B, R]`` for ``pose = (x, y, heading, speed)``."""
         x, y, heading, speed = (float(v) for v in pose)
         track, n = self.track, len(self.track.centre)
         self._index = track.nearest_index(x, y, around=self._index)

@@ -26,7 +26,8 @@ def _check_size(obs_size) -> tuple[int, int]:
         ok = False
     if not ok or not (16 <= h <= 2048 and 16 <= w <= 2048):
         raise ValueError(
-            f"obs_size must be (height, width) with each between 16 and 2048 pixels, got {obs_size!r}"
+            "obs_size must be (height, width) with each between 16 and 2048 pixels, "
+            f"got {obs_size!r}"
         )
     return h, w
 
@@ -188,8 +189,7 @@ class KartEnv(gym.Env):
         a = np.asarray(action, dtype=np.float32)
         if a.shape != (5,) or not np.all(np.isfinite(a)):
             raise ValueError(
-                "action must be 5 finite numbers [stick x, stick y, A, B, R], "
-                f"got shape {a.shape}"
+                f"action must be 5 finite numbers [stick x, stick y, A, B, R], got shape {a.shape}"
             )
         if self._finished or self._dnf:
             raise RuntimeError("the race is over: call reset() before step()")
@@ -242,8 +242,9 @@ class KartEnv(gym.Env):
 
     def _draw(self, renderer: Renderer) -> np.ndarray:
         k = self.kart
-        return renderer.render(k.x, k.y, k.heading, k.steer, self._lap(), self.laps,
-                               self._frames * DT)
+        return renderer.render(
+            k.x, k.y, k.heading, k.steer, self._lap(), self.laps, self._frames * DT
+        )
 
     def _observe(self) -> np.ndarray:
         return self._draw(self._renderer).copy()

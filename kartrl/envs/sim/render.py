@@ -26,7 +26,9 @@ HFOV_DEG = 70.0  # horizontal field of view
 HORIZON = 0.36  # horizon row as a fraction of the screen height
 CAMERA_HEIGHT = 2.4  # metres above the ground
 CAMERA_BACK = 5.0  # metres behind the kart
-FAR_SPLIT = 0.14  # rows this close (fraction of screen height) below the horizon use the far texture
+FAR_SPLIT = (
+    0.14  # rows this close (fraction of screen height) below the horizon use the far texture
+)
 FAR_LEVEL = 4  # the far texture is this many times smaller
 HUD_COLOUR = (255, 230, 40)
 HUD_GREY = int(round(0.299 * 255 + 0.587 * 230 + 0.114 * 40))
@@ -47,12 +49,14 @@ class Renderer:
         self.height, self.width = height, width
         self.grayscale = grayscale
         self.hud = hud
-        tex = ground_texture(track.name)
+        tex = ground_texture(track.key)
         if grayscale:
             tex = to_grey(tex)
         self.texture = tex
         self.texture_far = cv2.resize(
-            tex, (tex.shape[1] // FAR_LEVEL, tex.shape[0] // FAR_LEVEL), interpolation=cv2.INTER_AREA
+            tex,
+            (tex.shape[1] // FAR_LEVEL, tex.shape[0] // FAR_LEVEL),
+            interpolation=cv2.INTER_AREA,
         )
         self.focal = (width / 2) / math.tan(math.radians(HFOV_DEG) / 2)
         self.cx, self.cy = (width - 1) / 2, (height - 1) / 2
@@ -61,7 +65,7 @@ class Renderer:
         self.ground_row = int(math.floor(horizon)) + 1
         self.split_row = min(height, self.ground_row + max(1, int(round(FAR_SPLIT * height))))
         pano_width = int(round(width * 360.0 / HFOV_DEG))
-        sky = sky_panorama(track.name, self.ground_row, pano_width)
+        sky = sky_panorama(track.key, self.ground_row, pano_width)
         if grayscale:
             sky = to_grey(sky)
         self.pano_width = pano_width
@@ -101,8 +105,16 @@ class Renderer:
         row = (self.track.origin[1] * c - world_y) / res
         return np.stack([col, row, c])
 
-    def render(self, x: float, y: float, heading: float, steer: float = 0.0,
-               lap: int = 1, laps: int = 3, race_time: float = 0.0) -> np.ndarray:
+    def render(
+        self,
+        x: float,
+        y: float,
+        heading: float,
+        steer: float = 0.0,
+        lap: int = 1,
+        laps: int = 3,
+        race_time: float = 0.0,
+    ) -> np.ndarray:
         """The screen for a kart at (x, y) facing ``heading`` radians (0 = +x, counter-clockwise).
 
         Returns a view of the renderer's frame buffer: copy it to keep it past the next call.
@@ -121,8 +133,15 @@ class Renderer:
             if r1 <= r0:
                 continue
             m = self._ground_homography(x, y, heading, r0, scale)
-            cv2.warpPerspective(tex, m, (w, r1 - r0), dst=frame[r0:r1], flags=flags,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=self.border)
+            cv2.warpPerspective(
+                tex,
+                m,
+                (w, r1 - r0),
+                dst=frame[r0:r1],
+                flags=flags,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=self.border,
+            )
         side = 0 if abs(steer) < 0.25 else (1 if steer > 0 else -1)
         sprite, mask = self.sprites[side]
         sh, sw = mask.shape

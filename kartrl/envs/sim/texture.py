@@ -51,14 +51,20 @@ def _rng(track: Track, salt: str) -> np.random.Generator:
 
 def _smooth_noise(rng, shape, scale_cells: float) -> np.ndarray:
     """Noise in [-1, 1] with features about ``scale_cells`` cells across."""
-    small = rng.uniform(-1, 1, (max(2, int(shape[0] / scale_cells)), max(2, int(shape[1] / scale_cells))))
+    small = rng.uniform(
+        -1, 1, (max(2, int(shape[0] / scale_cells)), max(2, int(shape[1] / scale_cells)))
+    )
     return cv2.resize(small.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
 
 
 def _to_pixels(track: Track, pts: np.ndarray) -> np.ndarray:
     """World points (N, 2) to fixed-point (shift 4) map pixel coordinates for cv2 drawing."""
-    px = np.column_stack([(pts[:, 0] - track.origin[0]) / MAP_RESOLUTION,
-                          (track.origin[1] - pts[:, 1]) / MAP_RESOLUTION])
+    px = np.column_stack(
+        [
+            (pts[:, 0] - track.origin[0]) / MAP_RESOLUTION,
+            (track.origin[1] - pts[:, 1]) / MAP_RESOLUTION,
+        ]
+    )
     return np.round(px * 16).astype(np.int32)
 
 
@@ -76,9 +82,9 @@ def _dashes(track: Track, line: np.ndarray, on: float, off: float):
 
 
 @cache
-def ground_texture(track_name: str) -> np.ndarray:
-    """The whole map painted as an RGB uint8 image, one pixel per map cell."""
-    track = load_track(track_name)
+def ground_texture(track_key: str) -> np.ndarray:
+    """The whole map of a track (name or file) painted as RGB uint8, one pixel per map cell."""
+    track = load_track(track_key)
     theme = track.theme
     rows, cols = track.map_shape
     rng = _rng(track, "ground")
@@ -133,15 +139,29 @@ def ground_texture(track_name: str) -> np.ndarray:
             cv2.polylines(canvas, [line], True, (235, 235, 235), thick(0.3), cv2.LINE_AA, shift=4)
     if theme.get("centre_dashes"):
         for piece in _dashes(track, track.centre, 3.0, 4.0):
-            cv2.polylines(canvas, [_to_pixels(track, piece)], False, (235, 235, 235),
-                          thick(0.3), cv2.LINE_AA, shift=4)
+            cv2.polylines(
+                canvas,
+                [_to_pixels(track, piece)],
+                False,
+                (235, 235, 235),
+                thick(0.3),
+                cv2.LINE_AA,
+                shift=4,
+            )
     if theme.get("kerbs"):
         for side in (-1, 1):
             line = _offset_line(track, side * (w2 + 0.5))
             for k, piece in enumerate(_dashes(track, line, 2.0, 0.0)):
                 colour = (210, 40, 40) if k % 2 else (240, 240, 240)
-                cv2.polylines(canvas, [_to_pixels(track, piece)], False, colour, thick(1.0),
-                              cv2.LINE_8, shift=4)
+                cv2.polylines(
+                    canvas,
+                    [_to_pixels(track, piece)],
+                    False,
+                    colour,
+                    thick(1.0),
+                    cv2.LINE_8,
+                    shift=4,
+                )
     # chequered start/finish line across the road at sample 0
     t = track.tangent[0]
     n = np.array([-t[1], t[0]])
@@ -150,8 +170,12 @@ def ground_texture(track_name: str) -> np.ndarray:
     for i in range(squares):
         for j in range(2):
             centre = track.centre[0] + n * (-w2 + (i + 0.5) * size) + t * ((j - 0.5) * size)
-            corners = np.array([centre + (a * t + b * n) * size / 2
-                                for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+            corners = np.array(
+                [
+                    centre + (a * t + b * n) * size / 2
+                    for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+                ]
+            )
             colour = (245, 245, 245) if (i + j) % 2 else (20, 20, 20)
             cv2.fillPoly(canvas, [_to_pixels(track, corners)], colour, cv2.LINE_AA, shift=4)
     canvas.setflags(write=False)
@@ -159,13 +183,13 @@ def ground_texture(track_name: str) -> np.ndarray:
 
 
 @cache
-def sky_panorama(track_name: str, height: int, width: int) -> np.ndarray:
+def sky_panorama(track_key: str, height: int, width: int) -> np.ndarray:
     """A 360° sky strip (``height`` rows) to slide across the top of the screen.
 
     ``width`` is the panorama width in pixels (360° of view). Hills are a periodic profile, so
     the strip wraps without a seam. Returned RGB uint8 with ``height`` rows.
     """
-    track = load_track(track_name)
+    track = load_track(track_key)
     theme = track.theme
     rng = _rng(track, "sky")
     top = np.array(theme.get("sky_top", [70, 130, 220]), np.float32)
@@ -178,14 +202,18 @@ def sky_panorama(track_name: str, height: int, width: int) -> np.ndarray:
         ax, ay = rng.uniform(0.04, 0.09) * width, rng.uniform(0.05, 0.12) * height
         layer = np.zeros((height, width), np.float32)
         for dx in (-width, 0, width):
-            cv2.ellipse(layer, (int(cx + dx), int(cy)), (int(ax) + 1, int(ay) + 1), 0, 0, 360, 1, -1)
+            cv2.ellipse(
+                layer, (int(cx + dx), int(cy)), (int(ax) + 1, int(ay) + 1), 0, 0, 360, 1, -1
+            )
         layer = cv2.GaussianBlur(layer, (0, 0), max(0.5, ay / 3))[..., None] * 0.8
         sky = sky * (1 - layer) + 250 * layer
     # hills: a periodic profile, darker further down
     angle = np.linspace(0, 2 * np.pi, width, endpoint=False)
     profile = np.zeros(width)
     for freq in (2, 3, 5, 7, 11, 17):
-        profile += rng.uniform(0.3, 1.0) / freq**0.6 * np.sin(freq * angle + rng.uniform(0, 2 * np.pi))
+        profile += (
+            rng.uniform(0.3, 1.0) / freq**0.6 * np.sin(freq * angle + rng.uniform(0, 2 * np.pi))
+        )
     profile = (profile - profile.min()) / (np.ptp(profile) + 1e-9)
     ridge = height * (0.98 - 0.45 * profile)  # row of the hill top per column
     rows = np.arange(height)[:, None]
@@ -238,5 +266,12 @@ def kart_sprite(height: int, width: int, steer: int) -> tuple[np.ndarray, np.nda
 
 
 # Surface codes re-exported for readers of this module's textures.
-__all__ = ["SURFACE_OFFROAD", "SURFACE_ROAD", "SURFACE_WALL", "ground_texture", "kart_sprite",
-           "sky_panorama", "to_grey"]
+__all__ = [
+    "SURFACE_OFFROAD",
+    "SURFACE_ROAD",
+    "SURFACE_WALL",
+    "ground_texture",
+    "kart_sprite",
+    "sky_panorama",
+    "to_grey",
+]

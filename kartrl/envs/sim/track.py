@@ -29,6 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from kartrl.errors import KartrlError
+
 TRACK_DIR = Path(__file__).with_name("tracks")
 TRACK_NAMES = ("farm", "raceway", "mountain")
 
@@ -41,7 +43,7 @@ MAP_RESOLUTION = 0.2  # metres per map cell
 MAP_MARGIN = 30.0  # metres of land around the track's bounding box
 
 
-class TrackError(ValueError):
+class TrackError(KartrlError, ValueError):
     """An unknown track name or a malformed track file."""
 
 
@@ -49,6 +51,7 @@ class TrackError(ValueError):
 class Track:
     """A loaded track: centre-line samples and the map raster derived from them."""
 
+    key: str  # what load_track() was given: a track name or a file path
     name: str
     title: str
     description: str
@@ -152,8 +155,9 @@ def _tangent_and_curvature(centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     curvature = dh / (2 * SAMPLE_SPACING)
     # smooth over ~5 m so the spline's tiny wiggles do not read as bends
     k = 11
-    curvature = np.convolve(np.concatenate([curvature[-k:], curvature, curvature[:k]]),
-                            np.ones(k) / k, mode="same")[k:-k]
+    curvature = np.convolve(
+        np.concatenate([curvature[-k:], curvature, curvature[:k]]), np.ones(k) / k, mode="same"
+    )[k:-k]
     return tangent, curvature
 
 
@@ -163,8 +167,9 @@ def _rasterise(centre: np.ndarray, road_width: float, offroad_width: float | Non
     cols = int(np.ceil((hi[0] - lo[0]) / MAP_RESOLUTION))
     rows = int(np.ceil((hi[1] - lo[1]) / MAP_RESOLUTION))
     origin = np.array([lo[0], hi[1]])
-    pix = np.column_stack([(centre[:, 0] - origin[0]) / MAP_RESOLUTION,
-                           (origin[1] - centre[:, 1]) / MAP_RESOLUTION])
+    pix = np.column_stack(
+        [(centre[:, 0] - origin[0]) / MAP_RESOLUTION, (origin[1] - centre[:, 1]) / MAP_RESOLUTION]
+    )
     line = np.full((rows, cols), 255, np.uint8)
     cv2.polylines(line, [np.round(pix * 16).astype(np.int32)], True, 0, 1, cv2.LINE_8, shift=4)
     distance = cv2.distanceTransform(line, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * MAP_RESOLUTION
@@ -212,6 +217,7 @@ def load_track(name: str) -> Track:
     tangent, curvature = _tangent_and_curvature(centre)
     origin, distance, surface = _rasterise(centre, road_width, offroad)
     return Track(
+        key=name,
         name=str(spec.get("name", path.stem)),
         title=str(spec.get("title", path.stem.title())),
         description=str(spec.get("description", "")),

@@ -1,0 +1,57 @@
+"""The command line, through typer's CliRunner and real files."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+from typer.testing import CliRunner
+
+from kartrl.cli import app
+
+runner = CliRunner()
+
+
+def test_help_is_instant_and_lists_commands():
+    out = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", "import kartrl.cli"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert "torch" not in out.stderr and "cv2" not in out.stderr  # heavy imports stay lazy
+    result = runner.invoke(app, ["--help"])
+    assert result.exit_code == 0 and "race" in result.output
+
+
+def test_race_json(tmp_path):
+    result = runner.invoke(
+        app,
+        ["race", "--agent", "straight", "--track", "farm,mountain", "--episodes", "2", "--json"],
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert [d["track"] for d in data] == ["farm", "mountain"]
+    for d in data:
+        assert d["agent"] == "straight" and d["dnf"] == 2 and d["mean_time"] is None
+        assert len(d["races"]) == 2 and {"finished", "dnf", "race_time"} <= set(d["races"][0])
+
+
+def test_race_table_and_video(tmp_path):
+    video = tmp_path / "race.mp4"
+    result = runner.invoke(
+        app, ["race", "--agent", "straight", "--episodes", "1", "--video", str(video)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "straight" in result.output and "DNF" in result.output
+    cap = cv2.VideoCapture(str(video))
+    assert cap.get(cv2.CAP_PROP_FRAME_COUNT) > 100
+    assert (cap.get(cv2.CAP_PROP_FRAME_WIDTH), cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) == (640, 480)
+
+
+def test_bad_input_is_one_line_and_exit_2():
+    for args in (["race", "--track", "moon"], ["race", "--agent", "nobody"]):
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2
+        assert "error:" in result.output and "Traceback" not in result.output
+        assert len(result.output.strip().splitlines()) == 1
