@@ -1,0 +1,68 @@
+"""The one way the core reports: a progress/log object with no-op methods.
+
+Training code never prints. It calls these methods and a front end decides what to show: the
+CLI draws a rich live panel, tests use :class:`RecordingProgress`, and a plain :class:`Progress`
+discards everything.
+
+Call order: ``start`` once, then any number of ``episode`` / ``update`` / ``status`` /
+``message`` calls, then ``finish`` once (also after a stop request or an error).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["Progress", "RecordingProgress"]
+
+
+class Progress:
+    """Base class: every method is a no-op; override the ones you need."""
+
+    def start(self, total_steps: int) -> None:
+        """Training is about to run ``total_steps`` env steps (counting from step 0)."""
+
+    def episode(self, row: dict[str, Any]) -> None:
+        """An episode ended; ``row`` has :data:`kartrl.runs.EPISODE_FIELDS`."""
+
+    def update(self, row: dict[str, Any]) -> None:
+        """A learner update happened; ``row`` has :data:`kartrl.runs.UPDATE_FIELDS`."""
+
+    def status(self, **fields: Any) -> None:
+        """Periodic counters: ``step``, ``episodes``, ``updates``, ``epsilon``,
+        ``steps_per_s``, ``updates_per_s``, ``replay_frames`` (about twice a second)."""
+
+    def message(self, text: str) -> None:
+        """A one-line human-readable note (checkpoint written, stop requested, ...)."""
+
+    def finish(self) -> None:
+        """Training ended (normally, by a stop request, or by an error)."""
+
+
+class RecordingProgress(Progress):
+    """Keeps everything it is told, for tests and notebooks."""
+
+    def __init__(self) -> None:
+        self.total_steps: int | None = None
+        self.episodes: list[dict[str, Any]] = []
+        self.updates: list[dict[str, Any]] = []
+        self.statuses: list[dict[str, Any]] = []
+        self.messages: list[str] = []
+        self.finished = False
+
+    def start(self, total_steps: int) -> None:
+        self.total_steps = total_steps
+
+    def episode(self, row: dict[str, Any]) -> None:
+        self.episodes.append(dict(row))
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.updates.append(dict(row))
+
+    def status(self, **fields: Any) -> None:
+        self.statuses.append(fields)
+
+    def message(self, text: str) -> None:
+        self.messages.append(text)
+
+    def finish(self) -> None:
+        self.finished = True

@@ -1,0 +1,57 @@
+"""Names and versions of everything the run store writes (one place to read the format).
+
+Run folder layout::
+
+    <run>/run.h5                    attrs: kind, schema_version, kartrl_version, config (JSON),
+                                    created; groups episodes/, updates/ of 1-D resizable datasets
+    <run>/checkpoints/step_XXXXXXXX.h5
+    <run>/checkpoints/latest        text: the file name of the newest complete checkpoint
+
+Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
+
+    attrs   kind, schema_version, kartrl_version, config (JSON), n_actions, step,
+            counters (JSON), epsilon, rng_numpy (JSON of numpy's bit-generator state)
+    model/<state_dict key>          online network tensors
+    target/<state_dict key>         target network tensors
+    optimizer/state/<i>/<key>       optimiser per-parameter tensors; attrs param_groups (JSON)
+    rng/torch                       torch CPU RNG state (uint8)
+    extra/<name>                    optional arrays (a later issue puts the replay snapshot here)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "RUN_KIND",
+    "CHECKPOINT_KIND",
+    "EPISODE_FIELDS",
+    "UPDATE_FIELDS",
+]
+
+SCHEMA_VERSION = 1
+RUN_KIND = "kartrl.run"
+CHECKPOINT_KIND = "kartrl.checkpoint"
+
+EPISODE_FIELDS: dict[str, type] = {
+    "step": np.int64,  # global env step at the episode end
+    "reward": np.float64,  # undiscounted return
+    "length": np.int64,  # agent steps
+    "landmarks": np.int64,  # landmarks reached (-1: env does not report them)
+    "laps": np.int64,  # laps completed (-1: not reported)
+    "finished": np.bool_,  # the race was finished
+    "race_time": np.float64,  # game seconds (NaN: not reported)
+    "epsilon": np.float64,  # exploration rate at the episode end
+    "wall_time": np.float64,  # unix time
+}
+"""Columns of ``run.h5/episodes``."""
+
+UPDATE_FIELDS: dict[str, type] = {
+    "step": np.int64,  # global env step of the update
+    "loss": np.float64,
+    "mean_q": np.float64,  # mean Q(s, a) over the loss steps
+    "td_error": np.float64,  # mean |TD error| over the loss steps
+    "lr": np.float64,
+}
+"""Columns of ``run.h5/updates``."""

@@ -1,0 +1,148 @@
+"""The actor: steps one env epsilon-greedily with a recurrent state, and feeds the replay.
+
+The actor sees the learner only through a policy network it reads (in one process the learner's
+online network itself; in a separate process a copy refreshed with ``load_state_dict``). It runs
+that network in eval mode (batch-norm running statistics, see :mod:`kartrl.model`), carries the
+LSTM state from step to step, and resets it to zero at each episode start. The state advances on
+every frame, also when the action is random, so it always summarises the frames actually seen.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from kartrl.model import DRQN
+from kartrl.replay.buffer import SequenceReplay
+
+__all__ = ["Actor", "StepResult", "as_frame"]
+
+
+def as_frame(obs: Any, shape: tuple[int, int]) -> np.ndarray:
+    """Check that ``obs`` is an ``(H, W)`` (or ``(H, W, 1)``) uint8 frame of ``shape``."""
+    frame = np.asarray(obs)
+    if frame.ndim == 3 and frame.shape[-1] == 1:
+        frame = frame[..., 0]
+    if frame.shape != tuple(shape) or frame.dtype != np.uint8:
+        raise ValueError(
+            f"observation {frame.dtype}{frame.shape} does not match the network input "
+            f"uint8{tuple(shape)}: wrap the env to produce grey frames of that size"
+        )
+    return frame
+
+
+@dataclass
+class StepResult:
+    """One env step: the reward, and the finished episode's row when it ended."""
+
+    reward: float
+    done: bool
+    episode: dict[str, Any] | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Actor:
+    """Epsilon-greedy recurrent actor for one Gymnasium env.
+
+    Args:
+        env: a Gymnasium env with ``(H, W)`` uint8 observations and a ``Discrete`` action space.
+        policy: the Q network to act with.
+        replay: where transitions go (``None``: act only).
+        rng: random generator for exploration.
+        obs_shape: expected ``(H, W)``.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        policy: DRQN,
+        replay: SequenceReplay | None,
+        rng: np.random.Generator,
+        obs_shape: tuple[int, int],
+    ):
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise ValueError(f"need a Discrete action space, got {env.action_space}")
+        self.env = env
+        self.policy = policy
+        self.replay = replay
+        self.rng = rng
+        self.obs_shape = tuple(obs_shape)
+        self.n_actions = int(env.action_space.n)
+        self.obs: np.ndarray | None = None
+        self.state = None
+        self.episode_start = True
+        self._ep_reward = 0.0
+        self._ep_length = 0
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.policy.parameters()).device
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new episode: reset the env and zero the recurrent state."""
+        obs, _ = self.env.reset(seed=seed)
+        self.obs = as_frame(obs, self.obs_shape)
+        self.state = self.policy.initial_state(1, self.device)
+        self.episode_start = True
+        self._ep_reward = 0.0
+        self._ep_length = 0
+
+    def _hidden_array(self) -> np.ndarray | None:
+        if self.replay is None or not self.replay.stores_state:
+            return None
+        h, c = self.state
+        return torch.stack([h[0, 0], c[0, 0]]).cpu().numpy()
+
+    def step(self, epsilon: float, step: int = 0) -> StepResult:
+        """Act once, store the transition, and reset the env when the episode ends.
+
+        Args:
+            epsilon: exploration rate for this step.
+            step: the global env-step counter (recorded in the episode row).
+        """
+        if self.obs is None:
+            self.reset()
+        hidden = self._hidden_array()
+        self.policy.eval()
+        frame = torch.from_numpy(self.obs).to(self.device)
+        q, self.state = self.policy.step(frame, self.state)
+        if self.rng.random() < epsilon:
+            action = int(self.rng.integers(self.n_actions))
+        else:
+            action = int(q[0].argmax())
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        reward = float(reward)
+        next_frame = as_frame(obs, self.obs_shape)
+        if self.replay is not None:
+            self.replay.add(
+                self.obs, action, reward, terminated, truncated, self.episode_start, hidden
+            )
+        self._ep_reward += reward
+        self._ep_length += 1
+        self.episode_start = False
+        self.obs = next_frame
+        if not (terminated or truncated):
+            return StepResult(reward, False, None, info)
+        if self.replay is not None:
+            self.replay.add_last(next_frame, self._hidden_array())
+        row = self._episode_row(info, epsilon, step)
+        self.obs = None
+        return StepResult(reward, True, row, info)
+
+    def _episode_row(self, info: dict[str, Any], epsilon: float, step: int) -> dict[str, Any]:
+        return {
+            "step": int(step),
+            "reward": self._ep_reward,
+            "length": self._ep_length,
+            "landmarks": int(info.get("landmark", -1)),
+            "laps": int(info.get("lap", -1)),
+            "finished": bool(info.get("finished", False)),
+            "race_time": float(info.get("race_time", float("nan"))),
+            "epsilon": float(epsilon),
+            "wall_time": time.time(),
+        }

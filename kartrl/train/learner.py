@@ -1,0 +1,222 @@
+"""The learner: sequence TD targets, masked loss, optimiser step, target network.
+
+For a sampled sequence of ``L`` steps (``B`` burn-in), the online network is unrolled over all
+``L`` frames from the sequence's initial state (zero, or the stored actor state) with the
+burn-in steps run without gradient; the target network (eval mode, no gradient) is unrolled over
+the same frames from the same state. For each loss step ``k`` (``B <= k <= L-2``)::
+
+    y_k = r_k + gamma * (1 - terminated_k) * Q'(o_{k+1}, a*)
+    a*  = argmax_a Q'(o_{k+1}, a)        (or argmax_a Q(o_{k+1}, a) with double DQN)
+
+and the loss is the mean over loss steps of ``w * (y_k - Q(o_k, a_k))**2`` (``huber``: the
+smooth-L1 of the difference), ``w`` the importance weight of the sequence. Steps outside the
+loss mask carry exactly zero loss and gradient.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from kartrl.config import Config
+from kartrl.model import DRQN, build_model
+from kartrl.replay.batch import SequenceBatch
+
+__all__ = [
+    "Learner",
+    "UpdateResult",
+    "resolve_device",
+    "sequence_targets",
+    "sequence_loss",
+]
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` or ``auto`` (cuda when available) as a :class:`torch.device`."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("train.device=cuda but no CUDA device is available")
+    return torch.device(name)
+
+
+def sequence_targets(
+    q_online: torch.Tensor,
+    q_target: torch.Tensor,
+    batch: SequenceBatch,
+    gamma: float,
+    double_dqn: bool = False,
+) -> torch.Tensor:
+    """TD targets ``y`` of shape ``(N, L)``; column ``L-1`` is zero (it has no successor).
+
+    Args:
+        q_online: ``(N, L, A)`` online Q values (only used for double DQN; detached).
+        q_target: ``(N, L, A)`` target-network Q values.
+        batch: the sequences.
+        gamma: discount.
+        double_dqn: choose the bootstrap action with the online network.
+    """
+    with torch.no_grad():
+        nxt = q_target[:, 1:]
+        if double_dqn:
+            best = q_online[:, 1:].detach().argmax(dim=-1, keepdim=True)
+            boot = nxt.gather(-1, best).squeeze(-1)
+        else:
+            boot = nxt.max(dim=-1).values
+        y = batch.rewards[:, :-1] + gamma * (1.0 - batch.terminated[:, :-1]) * boot
+        return F.pad(y, (0, 1))
+
+
+def sequence_loss(
+    q_online: torch.Tensor, targets: torch.Tensor, batch: SequenceBatch, kind: str = "squared"
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masked, importance-weighted TD loss and the per-step TD errors ``(N, L)`` (detached).
+
+    Only steps with ``batch.loss_mask == 1`` contribute; the loss is their weighted mean.
+    """
+    q_taken = q_online.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+    delta = targets - q_taken
+    if kind == "squared":
+        per_step = delta.pow(2)
+    elif kind == "huber":
+        per_step = F.smooth_l1_loss(q_taken, targets, reduction="none")
+    else:
+        raise ValueError(f"unknown loss {kind!r}")
+    mask = batch.loss_mask
+    weighted = per_step * mask * batch.weights.unsqueeze(1)
+    loss = weighted.sum() / mask.sum().clamp(min=1.0)
+    return loss, (delta * mask).detach()
+
+
+@dataclass
+class UpdateResult:
+    """What one update measured; ``abs_td`` ``(N, L)`` feeds ``td`` priorities."""
+
+    loss: float
+    mean_q: float
+    td_error: float
+    grad_norm: float
+    lr: float
+    abs_td: np.ndarray
+
+
+class Learner:
+    """Owns the online and target networks and the optimiser.
+
+    Args:
+        cfg: the full config (model, train sections are used).
+        n_actions: size of the discrete action space.
+        device: overrides ``cfg.train.device``.
+    """
+
+    def __init__(self, cfg: Config, n_actions: int, device: torch.device | str | None = None):
+        self.cfg = cfg
+        self.n_actions = n_actions
+        self.device = (
+            torch.device(device) if device is not None else resolve_device(cfg.train.device)
+        )
+        self.online: DRQN = build_model(cfg.obs_shape, n_actions, cfg.model).to(self.device)
+        self.target: DRQN = copy.deepcopy(self.online)
+        self.target.eval().requires_grad_(False)
+        self.optimizer = self._make_optimizer()
+        self.updates = 0
+        self.episodes = 0
+        self.target_syncs = 0
+        self._last_sync = 0  # value of the sync unit's counter at the last copy
+
+    def _make_optimizer(self) -> torch.optim.Optimizer:
+        t = self.cfg.train
+        params = self.online.parameters()
+        if t.optimizer == "rmsprop":
+            return torch.optim.RMSprop(params, lr=t.lr, alpha=t.rmsprop_alpha, eps=t.optim_eps)
+        if t.optimizer == "adam":
+            return torch.optim.Adam(params, lr=t.lr, eps=t.optim_eps)
+        raise ValueError(f"unknown optimizer {t.optimizer!r}")
+
+    def sync_target(self) -> None:
+        """Copy Q into Q'."""
+        self.target.load_state_dict(self.online.state_dict())
+        self.target_syncs += 1
+
+    def _maybe_sync(self, unit: str) -> None:
+        t = self.cfg.train
+        if t.target_update_unit != unit:
+            return
+        count = self.updates if unit == "updates" else self.episodes
+        if count - self._last_sync >= t.target_update_every:
+            self.sync_target()
+            self._last_sync = count
+
+    def on_episode_end(self) -> None:
+        """Tell the learner an actor episode ended (target copies every N episodes)."""
+        self.episodes += 1
+        self._maybe_sync("episodes")
+
+    def q_values(self, batch: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(Q, Q')`` over the batch's sequences, both ``(N, L, A)``."""
+        state = batch.initial_state
+        q, _ = self.online(batch.obs, state, burn_in=batch.burn_in)
+        with torch.no_grad():
+            q_next, _ = self.target(batch.obs, state)
+        return q, q_next
+
+    def update(self, batch: SequenceBatch) -> UpdateResult:
+        """One gradient step on ``batch``."""
+        t = self.cfg.train
+        batch = batch.to(self.device)
+        self.online.train()
+        q, q_target = self.q_values(batch)
+        targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn)
+        loss, delta = sequence_loss(q, targets, batch, t.loss)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        max_norm = t.grad_clip if t.grad_clip > 0 else float("inf")
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(self.online.parameters(), max_norm))
+        self.optimizer.step()
+        self.updates += 1
+        self._maybe_sync("updates")
+        mask = batch.loss_mask
+        n = mask.sum().clamp(min=1.0)
+        q_taken = q.detach().gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+        return UpdateResult(
+            loss=float(loss.detach()),
+            mean_q=float((q_taken * mask).sum() / n),
+            td_error=float(delta.abs().sum() / n),
+            grad_norm=grad_norm,
+            lr=float(self.optimizer.param_groups[0]["lr"]),
+            abs_td=delta.abs().cpu().numpy(),
+        )
+
+    def counters(self) -> dict[str, int]:
+        """Plain counters for checkpoints."""
+        return {
+            "updates": self.updates,
+            "episodes": self.episodes,
+            "target_syncs": self.target_syncs,
+            "last_sync": self._last_sync,
+        }
+
+    def state_dict(self) -> dict:
+        """Online, target and optimiser state plus counters (torch-style nested dict)."""
+        return {
+            "online": self.online.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "counters": self.counters(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore from :meth:`state_dict` (or a loaded checkpoint's pieces)."""
+        self.online.load_state_dict(state["online"])
+        self.target.load_state_dict(state["target"])
+        if state.get("optimizer") is not None:
+            self.optimizer.load_state_dict(state["optimizer"])
+        counters = state.get("counters", {})
+        self.updates = int(counters.get("updates", 0))
+        self.episodes = int(counters.get("episodes", 0))
+        self.target_syncs = int(counters.get("target_syncs", 0))
+        self._last_sync = int(counters.get("last_sync", 0))

@@ -1,0 +1,223 @@
+"""The training loop, top to bottom (after CleanRL's single readable loop).
+
+    env  = env_factory()                       # any Gymnasium env with (H, W) uint8 frames
+    learner, replay, actor = ...
+    for step in range(start, total_steps):
+        epsilon = schedule(step)
+        actor.step(epsilon)                    # act, store (o, a, r, done) in the replay
+        if step >= learning_starts and step % train_every == 0:
+            learner.update(replay.sample(...)) # one gradient step on a minibatch of sequences
+        checkpoint every checkpoint_every steps; stop early when asked
+    final checkpoint
+
+Everything is reported through a :class:`~kartrl.progress.Progress` object and, when a
+:class:`~kartrl.runs.RunStore` is given, written to the run folder. The loop never prints.
+
+Stopping: pass a ``threading.Event`` (or any zero-argument callable returning ``True`` to stop).
+The CLI sets it from a SIGINT handler; the loop then finishes the current step, writes a final
+checkpoint and returns with ``stopped=True``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from kartrl.config import Config
+from kartrl.progress import Progress
+from kartrl.replay import SequenceReplay
+from kartrl.runs import RunStore
+from kartrl.train.actor import Actor
+from kartrl.train.learner import Learner
+from kartrl.train.schedules import beta_schedule, epsilon_schedule
+
+__all__ = ["TrainResult", "train", "make_env_factory", "seed_everything"]
+
+EnvFactory = Callable[[], gym.Env]
+
+
+class _StopEvent(Protocol):
+    def is_set(self) -> bool: ...
+
+
+StopFlag = _StopEvent | Callable[[], bool] | None
+
+
+@dataclass
+class TrainResult:
+    """How a training run ended."""
+
+    steps: int
+    episodes: int
+    updates: int
+    stopped: bool
+    checkpoint: Path | None
+    learner: Learner
+
+
+def make_env_factory(cfg: Config, **env_kwargs: Any) -> EnvFactory:
+    """A factory for the built-in kart env from the config's env section."""
+
+    def factory() -> gym.Env:
+        from kartrl.envs import make_env
+
+        env = make_env(
+            cfg.env.track,
+            obs_size=cfg.obs_shape,
+            grayscale=True,
+            frame_skip=cfg.env.frame_skip,
+            action_set=cfg.env.action_set,
+            seed=cfg.train.seed,
+            **env_kwargs,
+        )
+        if cfg.env.max_episode_steps is not None:
+            env = gym.wrappers.TimeLimit(env, cfg.env.max_episode_steps)
+        return env
+
+    return factory
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed torch and return the numpy generator the loop uses for sampling and exploration."""
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def _should_stop(stop: StopFlag) -> bool:
+    if stop is None:
+        return False
+    if hasattr(stop, "is_set"):
+        return bool(stop.is_set())
+    return bool(stop())
+
+
+def train(
+    cfg: Config,
+    env_factory: EnvFactory,
+    *,
+    progress: Progress | None = None,
+    run: RunStore | None = None,
+    stop: StopFlag = None,
+) -> TrainResult:
+    """Train a DRQN on the env from ``env_factory`` as configured by ``cfg``.
+
+    Args:
+        cfg: full configuration.
+        env_factory: zero-argument callable returning a Gymnasium env with ``(H, W)`` uint8
+            observations matching ``cfg.env`` and a ``Discrete`` action space.
+        progress: receives episode rows, update rows, status and messages.
+        run: run folder to write tables and checkpoints to (``None``: nothing is written).
+        stop: stop flag (``threading.Event`` or callable); checked after every env step.
+
+    Returns:
+        a :class:`TrainResult` with the counters, the learner and the last checkpoint path.
+    """
+    progress = progress or Progress()
+    t = cfg.train
+    if t.torch_threads > 0:
+        torch.set_num_threads(t.torch_threads)
+    rng = seed_everything(t.seed)
+
+    # --- build: env, learner (online + target nets), replay, actor -------------------------
+    env = env_factory()
+    if not isinstance(env.action_space, gym.spaces.Discrete):
+        raise ValueError(f"need a Discrete action space, got {env.action_space}")
+    n_actions = int(env.action_space.n)
+    learner = Learner(cfg, n_actions)
+    replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.online.hidden)
+    actor = Actor(env, learner.online, replay, rng, cfg.obs_shape)
+    epsilon_at = epsilon_schedule(t)
+    beta_at = beta_schedule(cfg.replay, t.total_steps)
+
+    def checkpoint(step: int, epsilon: float) -> Path | None:
+        if run is None:
+            return None
+        path = run.save_checkpoint(
+            step,
+            config=cfg,
+            n_actions=n_actions,
+            model_state=learner.online.state_dict(),
+            target_state=learner.target.state_dict(),
+            optimizer_state=learner.optimizer.state_dict(),
+            counters={**learner.counters(), "step": step},
+            epsilon=epsilon,
+            torch_rng=torch.get_rng_state(),
+            numpy_rng=rng.bit_generator.state,
+        )
+        progress.message(f"checkpoint {path.name}")
+        return path
+
+    # --- the loop --------------------------------------------------------------------------
+    progress.start(t.total_steps)
+    actor.reset(seed=t.seed)
+    step, stopped, last_ckpt, epsilon = 0, False, None, epsilon_at(0)
+    started = last_status = time.monotonic()
+    status_step, status_updates = 0, 0
+    try:
+        for step in range(t.total_steps):
+            epsilon = epsilon_at(step)
+            result = actor.step(epsilon, step=step + 1)
+            if result.done:
+                learner.on_episode_end()
+                progress.episode(result.episode)
+                if run is not None:
+                    run.append_episode(result.episode)
+
+            # ALGO LOGIC: one learner update every train_every env steps after the warm-up
+            if step >= t.learning_starts and step % t.train_every == 0 and replay.num_sequences > 0:
+                batch = replay.sample(t.batch_size, rng, beta=beta_at(step))
+                info = learner.update(batch)
+                replay.update_priorities(batch, info.abs_td)
+                row = {
+                    "step": step + 1,
+                    "loss": info.loss,
+                    "mean_q": info.mean_q,
+                    "td_error": info.td_error,
+                    "lr": info.lr,
+                }
+                progress.update(row)
+                if run is not None:
+                    run.append_update(row)
+
+            if t.checkpoint_every and (step + 1) % t.checkpoint_every == 0:
+                last_ckpt = checkpoint(step + 1, epsilon)
+
+            now = time.monotonic()
+            if now - last_status >= 0.5:
+                dt = now - last_status
+                progress.status(
+                    step=step + 1,
+                    episodes=learner.episodes,
+                    updates=learner.updates,
+                    epsilon=epsilon,
+                    steps_per_s=(step + 1 - status_step) / dt,
+                    updates_per_s=(learner.updates - status_updates) / dt,
+                    replay_frames=len(replay),
+                )
+                last_status, status_step, status_updates = now, step + 1, learner.updates
+
+            if _should_stop(stop):
+                stopped = True
+                progress.message(f"stop requested at step {step + 1}; saving")
+                break
+        steps_done = step + 1 if t.total_steps > 0 else 0
+        if last_ckpt is None or not last_ckpt.name.endswith(f"{steps_done:08d}.h5"):
+            last_ckpt = checkpoint(steps_done, epsilon) or last_ckpt
+        if run is not None:
+            run.flush()
+        elapsed = time.monotonic() - started
+        progress.message(
+            f"{steps_done} steps, {learner.episodes} episodes, {learner.updates} updates "
+            f"in {elapsed:.1f} s"
+        )
+    finally:
+        env.close()
+        progress.finish()
+    return TrainResult(steps_done, learner.episodes, learner.updates, stopped, last_ckpt, learner)
