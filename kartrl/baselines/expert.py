@@ -22,6 +22,8 @@ class ExpertDriver:
         params: the kart's handling (``env.unwrapped.params``), for the speed limits.
         lookahead: pure-pursuit look-ahead ``a + b·speed`` metres, as ``(a, b)``.
         grip_margin: fraction of the kart's grip the expert uses in bends.
+        max_stick: fraction of the stick's range the expert plans its bend speeds for (0.5 when
+            its steering will be rounded to the paper's half-stick left/right).
     """
 
     def __init__(
@@ -30,13 +32,14 @@ class ExpertDriver:
         params: KartParams | None = None,
         lookahead: tuple[float, float] = (4.0, 0.4),
         grip_margin: float = 0.85,
+        max_stick: float = 1.0,
     ):
         self.track = track
         self.params = params or KartParams()
         self.lookahead = lookahead
         self.grip_margin = grip_margin
         curvature = np.maximum(np.abs(track.curvature), 1e-4)
-        radius = np.maximum(1.0 / curvature - self.params.r_min, 0.5)
+        radius = np.maximum(max_stick / curvature - self.params.r_min, 0.5)
         # the fastest speed the kart can hold through each centre-line sample
         self._corner_speed = np.minimum(
             np.sqrt(self.params.grip * grip_margin * radius), self.params.top_speed

@@ -40,7 +40,7 @@ class KartParams:
     hop_drag: float = 4.0  # m/s² while R is held
     hop_steer: float = 1.35  # steering gain while R is held
     r_min: float = 3.5  # m, tightest radius at walking pace
-    grip: float = 14.0  # m/s², lateral grip: radius grows by v²/grip
+    grip: float = 20.0  # m/s², lateral grip: radius grows by v²/grip
     wall_scrape: float = 0.6  # fraction of speed kept sliding along a wall
 
 
