@@ -1,0 +1,126 @@
+"""Learner: targets, masked loss, burn-in, optimisation, target copies, state."""
+
+from __future__ import annotations
+
+import torch
+
+from kartrl.config import build_config
+from kartrl.replay import SequenceBatch
+from kartrl.train.learner import Learner, sequence_loss, sequence_targets
+from kartrl.train.schedules import LinearSchedule
+
+N, L, B, A = 4, 6, 2, 3
+
+
+def make_batch(seed: int = 0) -> SequenceBatch:
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.zeros(N, L)
+    mask[:, B : L - 1] = 1
+    mask[1, 4:] = 0  # sequence 1 ends early: terminated at step 3
+    terminated = torch.zeros(N, L)
+    terminated[1, 3] = 1
+    return SequenceBatch(
+        obs=torch.randint(0, 256, (N, L, 36, 36), dtype=torch.uint8, generator=g),
+        actions=torch.randint(0, A, (N, L), generator=g),
+        rewards=torch.randn(N, L, generator=g),
+        terminated=terminated,
+        loss_mask=mask,
+        weights=torch.ones(N),
+        starts=torch.arange(N),
+        start_ids=torch.arange(N),
+        initial_state=None,
+        burn_in=B,
+    )
+
+
+def test_targets_bootstrap_from_the_next_step_unless_terminated():
+    batch = make_batch()
+    q_target = torch.randn(N, L, A)
+    y = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=0.9)
+    expected = batch.rewards[0, 2] + 0.9 * q_target[0, 3].max()
+    assert torch.isclose(y[0, 2], expected)
+    assert torch.isclose(y[1, 3], batch.rewards[1, 3])  # terminated: no bootstrap
+    assert (y[:, -1] == 0).all()
+
+
+def test_double_dqn_picks_the_action_with_the_online_net():
+    batch = make_batch()
+    q_online, q_target = torch.randn(N, L, A), torch.randn(N, L, A)
+    y = sequence_targets(q_online, q_target, batch, gamma=0.5, double_dqn=True)
+    a = q_online[2, 4].argmax()
+    assert torch.isclose(y[2, 3], batch.rewards[2, 3] + 0.5 * q_target[2, 4, a])
+
+
+def test_burn_in_and_target_steps_carry_no_loss():
+    batch = make_batch()
+    q = torch.randn(N, L, A, requires_grad=True)
+    y = sequence_targets(q, torch.randn(N, L, A), batch, gamma=0.9)
+    for kind in ("squared", "huber"):
+        q.grad = None
+        loss, _ = sequence_loss(q, y, batch, kind)
+        loss.backward()
+        assert (q.grad[:, :B] == 0).all()  # burn-in steps
+        assert (q.grad[:, L - 1] == 0).all()  # the last step only gives a target
+        assert (q.grad[1, 4:] == 0).all()  # after the episode ended
+        assert (q.grad[:, B : L - 1].abs().sum(-1)[batch.loss_mask[:, B : L - 1] > 0] > 0).all()
+
+
+def test_loss_is_the_mean_squared_td_error_over_loss_steps():
+    batch = make_batch()
+    q = torch.randn(N, L, A)
+    y = torch.randn(N, L)
+    loss, delta = sequence_loss(q, y, batch)
+    taken = q.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+    m = batch.loss_mask > 0
+    assert torch.isclose(loss, ((y - taken)[m] ** 2).mean())
+    assert (delta[~m] == 0).all()
+
+
+def test_learner_drives_its_loss_down_on_a_fixed_batch():
+    torch.manual_seed(0)
+    cfg = build_config(
+        "tiny",
+        ["target_update_every=1000000", "lr=1e-3", "optimizer=adam", "channels=8,16,16,16"],
+    )
+    learner = Learner(cfg, A)
+    batch = make_batch()
+    first = learner.update(batch).loss
+    for _ in range(200):
+        last = learner.update(batch).loss
+    assert last < 0.1 * first
+
+
+def test_target_copies_every_n_updates_or_episodes():
+    cfg = build_config("tiny", ["target_update_unit=updates", "target_update_every=3"])
+    learner = Learner(cfg, A)
+    batch = make_batch()
+    for _ in range(7):
+        learner.update(batch)
+    assert learner.target_syncs == 2
+    cfg = build_config("tiny", ["target_update_unit=episodes", "target_update_every=2"])
+    learner = Learner(cfg, A)
+    learner.update(batch)
+    assert learner.target_syncs == 0
+    learner.on_episode_end()
+    learner.on_episode_end()
+    assert learner.target_syncs == 1
+    sd_online, sd_target = learner.online.state_dict(), learner.target.state_dict()
+    assert all(torch.equal(sd_online[k], sd_target[k]) for k in sd_online)
+
+
+def test_state_dict_round_trip():
+    cfg = build_config("tiny", ["train.optimizer=adam"])
+    a = Learner(cfg, A)
+    batch = make_batch()
+    for _ in range(3):
+        a.update(batch)
+    b = Learner(cfg, A)
+    b.load_state_dict(a.state_dict())
+    assert b.updates == 3
+    ra, rb = a.update(batch), b.update(batch)
+    assert abs(ra.loss - rb.loss) < 1e-6
+
+
+def test_linear_epsilon_schedule():
+    eps = LinearSchedule(1.0, 0.1, 100)
+    assert eps(0) == 1.0 and abs(eps(50) - 0.55) < 1e-9 and eps(100) == 0.1 and eps(10**6) == 0.1

@@ -1,0 +1,135 @@
+"""The training loop end to end: a pixel memory task, run files, stop flag, progress calls."""
+
+from __future__ import annotations
+
+import threading
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from kartrl.config import build_config
+from kartrl.progress import RecordingProgress
+from kartrl.runs import RunStore, load_checkpoint
+from kartrl.train import RecurrentPolicy, make_env_factory, train
+
+
+class CueEnv(gym.Env):
+    """A cue shown only on the first frame decides which action pays at the last step.
+
+    Frame 0 has its left or right half bright (the cue); frames 1..length-1 are plain grey. The
+    last action earns +1 if it matches the cue and -1 otherwise; no other step is rewarded. At the
+    last step the frame says nothing, so only an agent with memory can beat chance.
+    """
+
+    def __init__(self, size=(36, 36), length=4, seed=0):
+        self.observation_space = gym.spaces.Box(0, 255, size, np.uint8)
+        self.action_space = gym.spaces.Discrete(2)
+        self.size, self.length = size, length
+        self._rng = np.random.default_rng(seed)
+        self.cue, self.t = 0, 0
+
+    def _frame(self) -> np.ndarray:
+        frame = np.full(self.size, 60, np.uint8)
+        if self.t == 0:
+            half = self.size[1] // 2
+            if self.cue == 0:
+                frame[:, :half] = 220
+            else:
+                frame[:, half:] = 220
+        return frame
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.cue, self.t = int(self._rng.integers(2)), 0
+        return self._frame(), {}
+
+    def step(self, action):
+        self.t += 1
+        done = self.t >= self.length
+        reward = (1.0 if action == self.cue else -1.0) if done else 0.0
+        return self._frame(), reward, done, False, {}
+
+
+def success_rate(model, episodes: int = 200) -> float:
+    env, policy, wins = CueEnv(seed=123), RecurrentPolicy(model, epsilon=0.0), 0
+    for _ in range(episodes):
+        obs, _ = env.reset()
+        policy.reset()
+        done = False
+        while not done:
+            obs, reward, done, _, _ = env.step(policy.act(obs))
+        wins += reward > 0
+    return wins / episodes
+
+
+MEMORY_TASK = [
+    "train.total_steps=2000",
+    "train.learning_starts=200",
+    "train.train_every=1",
+    "train.eps_decay_steps=1000",
+    "train.optimizer=adam",
+    "train.lr=3e-3",
+    "train.torch_threads=1",
+]
+
+
+def test_recurrent_agent_solves_a_memory_task_a_memoryless_one_cannot():
+    """~25 s: 1800 updates for each of the two agents on the tiny preset."""
+    recurrent = train(build_config("tiny", MEMORY_TASK), CueEnv)
+    memoryless = train(build_config("tiny", [*MEMORY_TASK, "model.recurrent=false"]), CueEnv)
+    assert success_rate(recurrent.learner.online) >= 0.9
+    assert 0.3 <= success_rate(memoryless.learner.online) <= 0.7  # chance is 0.5
+
+
+def test_loop_writes_rows_and_checkpoints_and_reports_progress(tmp_path):
+    cfg = build_config("tiny", ["train.total_steps=240", "train.checkpoint_every=100"])
+    run = RunStore.create(tmp_path / "run", cfg)
+    progress = RecordingProgress()
+    result = train(cfg, CueEnv, progress=progress, run=run)
+    assert result.steps == 240 and not result.stopped
+    assert progress.total_steps == 240 and progress.finished
+    assert len(progress.episodes) == result.episodes == 60
+    assert len(progress.updates) == result.updates > 0
+    episodes = run.read_table("episodes")
+    assert len(episodes["reward"]) == 60 and episodes["step"][-1] == 240
+    assert np.isnan(episodes["race_time"]).all() and (episodes["landmarks"] == -1).all()
+    updates = run.read_table("updates")
+    assert len(updates["loss"]) == result.updates and np.isfinite(updates["loss"]).all()
+    names = sorted(p.name for p in (tmp_path / "run" / "checkpoints").glob("*.h5"))
+    assert names == ["step_00000100.h5", "step_00000200.h5", "step_00000240.h5"]
+    ckpt = load_checkpoint(tmp_path / "run")
+    assert ckpt.step == 240 and ckpt.counters["updates"] == result.updates
+
+
+def test_stop_flag_ends_the_loop_with_a_checkpoint(tmp_path):
+    cfg = build_config("tiny", ["train.total_steps=100000"])
+    run = RunStore.create(tmp_path / "run", cfg)
+    stop = threading.Event()
+
+    class StopAfterThreeEpisodes(RecordingProgress):
+        def episode(self, row):
+            super().episode(row)
+            if len(self.episodes) == 3:
+                stop.set()
+
+    progress = StopAfterThreeEpisodes()
+    result = train(cfg, CueEnv, progress=progress, run=run, stop=stop)
+    assert result.stopped and result.steps == 12 and progress.finished
+    assert result.checkpoint is not None and result.checkpoint.name == "step_00000012.h5"
+    assert any("stop" in m for m in progress.messages)
+
+
+def test_wrong_observation_size_is_a_clear_error():
+    cfg = build_config("tiny", ["train.total_steps=10"])
+    with pytest.raises(ValueError, match="does not match the network input"):
+        train(cfg, lambda: CueEnv(size=(40, 40)))
+
+
+def test_trains_on_the_built_in_simulator():
+    pytest.importorskip("kartrl.envs.sim.kart_env")
+    cfg = build_config("tiny", ["train.total_steps=120", "env.max_episode_steps=40"])
+    result = train(cfg, make_env_factory(cfg))
+    assert result.steps == 120 and result.episodes >= 3 and result.updates > 0
