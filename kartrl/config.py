@@ -14,6 +14,9 @@ A :class:`Config` groups four sections, one per box of the design: :class:`EnvCo
     steps/s on two cores. 72x136 is chosen so that the stride-4 convs and the pools tile the
     whole frame (at 60x80 conv2 would never see the bottom 40% of the image, at 72x96 the right
     quarter) and the final 1x2 map keeps left and right apart; see :mod:`kartrl.model`.
+    Minibatch 16 x 8 and one update per 8 env steps: measured on the 2-core dev machine, the
+    learner does ~37 updates/s, and the whole loop on the farm track ~275 env steps/s
+    (~640 steps/s for acting alone); see ``benchmarks/learner_throughput.py``.
 ``tiny``
     A few-second configuration for tests.
 
@@ -162,7 +165,7 @@ class TrainConfig:
 
     total_steps: int = 500_000
     learning_starts: int = 2_000
-    train_every: int = 4
+    train_every: int = 8
     batch_size: int = 16
     gamma: float = 0.9
     optimizer: str = "rmsprop"

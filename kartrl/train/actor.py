@@ -108,7 +108,8 @@ class Actor:
         if self.obs is None:
             self.reset()
         hidden = self._hidden_array()
-        self.policy.eval()
+        if self.policy.training:
+            self.policy.eval()
         frame = torch.from_numpy(self.obs).to(self.device)
         q, self.state = self.policy.step(frame, self.state)
         if self.rng.random() < epsilon:
