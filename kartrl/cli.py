@@ -29,6 +29,7 @@ err_console = Console(stderr=True)
 
 TRACKS = ("farm", "raceway", "mountain")
 SCRIPTED_AGENTS = ("expert", "straight", "random")
+LEARNED_AGENTS = ("drqn",)
 
 
 def fail(message: str) -> typer.Exit:
@@ -82,11 +83,85 @@ def main_options(
 
 
 @app.command()
+def train(
+    track: Annotated[
+        str, typer.Option(help="farm, raceway, mountain or a track .json file.")
+    ] = "farm",
+    preset: Annotated[str, typer.Option(help="paper (GPU), cpu (default) or tiny.")] = "cpu",
+    steps: Annotated[
+        int | None, typer.Option(min=1, help="Env steps to train for (default: the preset's).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed for torch, numpy and the env.")] = 0,
+    run_dir: Annotated[
+        str | None, typer.Option(help="Run folder (default: runs/<track>-<preset>-<time>).")
+    ] = None,
+    device: Annotated[str, typer.Option(help="cpu, cuda or auto.")] = "auto",
+    checkpoint_every: Annotated[
+        int | None, typer.Option(min=0, help="Env steps between checkpoints (0: at the end).")
+    ] = None,
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="Override any config field: --set train.lr=1e-3 (repeat)."),
+    ] = None,
+):
+    """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
+    import signal
+    import threading
+    import time
+
+    parse_tracks(track)
+    sets = list(overrides or [])
+    sets += [f"env.track={track}", f"train.seed={seed}", f"train.device={device}"]
+    if steps is not None:
+        sets.append(f"train.total_steps={steps}")
+    if checkpoint_every is not None:
+        sets.append(f"train.checkpoint_every={checkpoint_every}")
+    with user_errors():
+        from kartrl.config import build_config
+
+        cfg = build_config(preset, sets)
+        from kartrl.console import LivePanel
+        from kartrl.runs import RunStore
+        from kartrl.train import make_env_factory
+        from kartrl.train import train as run_training
+        from kartrl.train.learner import resolve_device
+
+        resolve_device(cfg.train.device)  # fail before creating a run folder
+        folder = run_dir or f"runs/{track}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+        store = RunStore.create(folder, cfg)
+        stop = threading.Event()
+
+        def on_sigint(signum, frame):
+            if stop.is_set():  # a second Ctrl-C: stop at once
+                raise KeyboardInterrupt
+            stop.set()
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
+        panel = LivePanel(console, title=f"kartrl train · {track} · {preset} · {folder}")
+        try:
+            result = run_training(cfg, make_env_factory(cfg), progress=panel, run=store, stop=stop)
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            store.close()
+    how = "stopped by Ctrl-C" if result.stopped else "done"
+    console.print(
+        f"{how}: {result.steps:,} steps, {result.episodes:,} episodes, "
+        f"{result.updates:,} updates; checkpoint {result.checkpoint}"
+    )
+    console.print(f"race it: kartrl race --agent drqn --track {track} --checkpoint {folder}")
+
+
+@app.command()
 def race(
     track: Annotated[
         str, typer.Option(help="farm, raceway, mountain, all, or a comma list.")
     ] = "farm",
-    agent: Annotated[str, typer.Option(help="Who drives: expert, straight or random.")] = "expert",
+    agent: Annotated[
+        str, typer.Option(help="Who drives: expert, drqn (a checkpoint), straight or random.")
+    ] = "expert",
+    checkpoint: Annotated[
+        str | None, typer.Option(help="DRQN checkpoint file or run folder (its latest).")
+    ] = None,
     episodes: Annotated[int, typer.Option(min=1, help="Races per track (the paper: 10).")] = 10,
     seed: Annotated[int, typer.Option(help="Race i starts from seed + i.")] = 0,
     video: Annotated[
@@ -96,15 +171,20 @@ def race(
 ):
     """Race an agent N times per track: mean race time over finished races and DNFs."""
     tracks = parse_tracks(track)
-    if agent not in SCRIPTED_AGENTS:
-        raise fail(f"unknown agent {agent!r}: choose one of {', '.join(SCRIPTED_AGENTS)}")
+    if checkpoint is not None and agent == "expert":
+        agent = "drqn"
+    if agent not in SCRIPTED_AGENTS + LEARNED_AGENTS:
+        choices = ", ".join(SCRIPTED_AGENTS + LEARNED_AGENTS)
+        raise fail(f"unknown agent {agent!r}: choose one of {choices}")
+    if agent == "drqn" and checkpoint is None:
+        raise fail("--agent drqn needs --checkpoint PATH (a checkpoint file or a run folder)")
+    from kartrl.evaluate.race import drqn_agent, scripted_agent
     from kartrl.evaluate.race import race as run_races
-    from kartrl.evaluate.race import scripted_agent
 
     summaries = []
     with user_errors():
         for i, name in enumerate(tracks):
-            driver = scripted_agent(agent)
+            driver = drqn_agent(checkpoint) if agent == "drqn" else scripted_agent(agent)
             with (
                 console.status(f"racing {agent} on {name}…", spinner="dots")
                 if not as_json

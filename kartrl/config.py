@@ -68,6 +68,8 @@ class EnvConfig:
         frame_skip: each action is repeated this many frames; one observation is kept.
         action_set: name of the discrete action set (``paper``: the paper's 5 actions).
         max_episode_steps: optional step limit passed to the env (``None``: env default).
+        start_jitter: start each episode up to 1.5 m aside and 0.1 rad askew (seeded), as the
+            race protocol does, so the agent does not learn one start by heart.
     """
 
     track: str = "farm"
@@ -76,6 +78,7 @@ class EnvConfig:
     frame_skip: int = 4
     action_set: str = "paper"
     max_episode_steps: int | None = None
+    start_jitter: bool = True
 
 
 @dataclass

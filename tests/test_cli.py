@@ -55,3 +55,68 @@ def test_bad_input_is_one_line_and_exit_2():
         assert result.exit_code == 2
         assert "error:" in result.output and "Traceback" not in result.output
         assert len(result.output.strip().splitlines()) == 1
+
+
+def test_train_tiny_writes_a_run_that_race_loads(tmp_path):
+    run = tmp_path / "run"
+    result = runner.invoke(
+        app,
+        [
+            "train",
+            "--preset",
+            "tiny",
+            "--steps",
+            "120",
+            "--run-dir",
+            str(run),
+            "--set",
+            "train.learning_starts=40",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert (run / "run.h5").is_file() and list((run / "checkpoints").glob("step_*.h5"))
+    result = runner.invoke(
+        app, ["race", "--agent", "drqn", "--checkpoint", str(run), "--episodes", "2", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    (summary,) = json.loads(result.output)
+    assert summary["agent"] == "drqn" and len(summary["races"]) == 2
+
+
+def test_train_bad_input_leaves_no_run_behind(tmp_path):
+    cases = [
+        ["--preset", "nope"],
+        ["--preset", "tiny", "--set", "model.nope=1"],
+        ["--preset", "tiny", "--set", "train.lr=fast"],
+        ["--track", "moon"],
+    ]
+    for i, extra in enumerate(cases):
+        run = tmp_path / f"run{i}"
+        result = runner.invoke(app, ["train", "--run-dir", str(run), *extra])
+        assert result.exit_code == 2, (extra, result.output)
+        assert len(result.output.strip().splitlines()) == 1 and "Traceback" not in result.output
+        assert not run.exists()
+
+
+def test_train_refuses_an_existing_run_and_leaves_it_untouched(tmp_path):
+    run = tmp_path / "run"
+    assert (
+        runner.invoke(
+            app, ["train", "--preset", "tiny", "--steps", "60", "--run-dir", str(run)]
+        ).exit_code
+        == 0
+    )
+    before = (run / "run.h5").read_bytes()
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--run-dir", str(run)])
+    assert result.exit_code == 2 and "already exists" in result.output
+    assert (run / "run.h5").read_bytes() == before
+
+
+def test_race_bad_checkpoint_is_one_line(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not an hdf5 file")
+    for target in (str(tmp_path / "missing"), str(bad)):
+        result = runner.invoke(app, ["race", "--checkpoint", target])
+        assert result.exit_code == 2, result.output
+        assert "error:" in result.output and len(result.output.strip().splitlines()) == 1
+    assert runner.invoke(app, ["race", "--agent", "drqn"]).exit_code == 2

@@ -13,6 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
+from kartrl.config import Config
 from kartrl.evaluate.video import VideoWriter
 
 
@@ -120,6 +121,41 @@ def scripted_agent(name: str) -> PoseDriverAgent:
     if name not in factories:
         raise ValueError(f"unknown scripted agent {name!r}: choose one of {', '.join(factories)}")
     return PoseDriverAgent(name, factories[name])
+
+
+class DRQNAgent:
+    """Races a trained DRQN greedily (ε = 0) through the same env factory training used."""
+
+    name = "drqn"
+
+    def __init__(self, checkpoint: str, epsilon: float = 0.0, device: str = "cpu"):
+        from kartrl.runs import load_checkpoint
+        from kartrl.train.policy import RecurrentPolicy
+
+        self.checkpoint = load_checkpoint(checkpoint, device=device)
+        self.config = self.checkpoint.config
+        self.policy = RecurrentPolicy(self.checkpoint.model, epsilon=epsilon, seed=0)
+
+    def make_env(self, track: str, render_mode: str | None):
+        from kartrl.train.loop import make_env_factory
+
+        cfg = self.config
+        if track != cfg.env.track:  # racing a model on another track than it learned on
+            cfg = Config.from_dict(
+                {**cfg.to_dict(), "env": {**cfg.to_dict()["env"], "track": track}}
+            )
+        return make_env_factory(cfg, start_jitter=True, render_mode=render_mode)()
+
+    def reset(self, env) -> None:
+        self.policy.reset()
+
+    def act(self, obs, info):
+        return self.policy.act(obs)
+
+
+def drqn_agent(checkpoint: str) -> DRQNAgent:
+    """A trained DRQN from a checkpoint file or a run folder (its latest checkpoint)."""
+    return DRQNAgent(checkpoint)
 
 
 def run_race(agent: RaceAgent, env, seed: int, video: VideoWriter | None = None) -> RaceRecord:

@@ -141,7 +141,7 @@ class Actor:
             "reward": self._ep_reward,
             "length": self._ep_length,
             "landmarks": int(info.get("landmark", -1)),
-            "laps": int(info.get("lap", -1)),
+            "laps": int(info.get("laps_completed", -1)),
             "finished": bool(info.get("finished", False)),
             "race_time": float(info.get("race_time", float("nan"))),
             "epsilon": float(epsilon),

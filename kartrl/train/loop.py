@@ -75,7 +75,7 @@ def make_env_factory(cfg: Config, **env_kwargs: Any) -> EnvFactory:
             frame_skip=cfg.env.frame_skip,
             action_set=cfg.env.action_set,
             seed=cfg.train.seed,
-            **env_kwargs,
+            **{"start_jitter": cfg.env.start_jitter, **env_kwargs},
         )
         if cfg.env.max_episode_steps is not None:
             env = gym.wrappers.TimeLimit(env, cfg.env.max_episode_steps)

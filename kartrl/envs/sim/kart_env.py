@@ -77,10 +77,10 @@ class KartEnv(gym.Env):
       ``stall_seconds`` of game time (Stanford NeuralKart's rule: 300 frames) or when the race
       clock reaches ``time_limit`` seconds.
 
-    ``info`` holds ``lap``, ``laps``, ``landmark`` (landmarks reached), ``landmarks_total``,
-    ``progress`` (0–1 over the race), ``race_time`` (game seconds), ``finished``, ``dnf``,
-    ``off_road``, ``wall_hit`` and ``pose`` = ``(x, y, heading, speed)``, the true pose, for
-    analysis and the expert driver only.
+    ``info`` holds ``lap`` (the lap being driven), ``laps``, ``laps_completed``, ``landmark``
+    (landmarks reached), ``landmarks_total``, ``progress`` (0–1 over the race), ``race_time``
+    (game seconds), ``finished``, ``dnf``, ``off_road``, ``wall_hit`` and ``pose`` =
+    ``(x, y, heading, speed)``, the true pose, for analysis and the expert driver only.
 
     ## Arguments
     * ``track``: ``"farm"``, ``"raceway"``, ``"mountain"`` or a path to a track JSON file.
@@ -255,6 +255,7 @@ class KartEnv(gym.Env):
         return {
             "lap": self._lap(),
             "laps": self.laps,
+            "laps_completed": self.laps if self._finished else self._lap() - 1,
             "landmark": self._landmark,
             "landmarks_total": self.landmarks_total,
             "progress": float(min(1.0, max(0.0, self._distance / race))),
