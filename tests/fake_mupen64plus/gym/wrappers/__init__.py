@@ -1,0 +1,1 @@
+from gym.wrappers.time_limit import TimeLimit  # noqa: F401
