@@ -13,8 +13,9 @@
 Whatever the kind, the agent gets the same thing: ``Box(0, 255, (H, W), uint8)`` grey frames
 (:class:`~kartrl.envs.wrappers.GrayResize` of the env's screen; the simulator draws straight at
 ``(H, W)``, which looks the same), ``Discrete(n)`` actions, the Gymnasium 5-tuple step, and an
-``info`` with the race protocol's keys ``finished``, ``dnf``, ``race_time``, ``landmark`` and
-``progress`` (:mod:`kartrl.envs.race_info` for the env kinds that lack them).
+``info`` with the race protocol's keys ``finished``, ``dnf``, ``race_time``, ``landmark``,
+``progress`` and ``laps_completed`` (:mod:`kartrl.envs.race_info` for the env kinds that lack
+them).
 
 :func:`parse_env_kwargs` reads the CLI's ``--env-kwargs`` text into the ``env_kwargs`` dict.
 """
@@ -22,6 +23,7 @@ Whatever the kind, the agent gets the same thing: ``Box(0, 255, (H, W), uint8)``
 from __future__ import annotations
 
 import json
+import operator
 import re
 from typing import Any
 
@@ -70,7 +72,8 @@ def make_agent_env(
         action_set: ``paper``, ``mk64`` or ``fine`` for the controller envs (``kart``,
             ``mk64``); ``carracing`` and ``gym:<id>`` keep their own ``Discrete`` actions, and
             a set other than the default is then an error.
-        seed: seeds the first ``reset`` and the action space (the emulator cannot be seeded).
+        seed: seeds the first ``reset`` and the action space (``mk64``: only the action space;
+            the emulator cannot be seeded and each reset replays its menus).
         render_mode: ``"rgb_array"`` to record the env's full-size colour frames.
         env_kwargs: any other argument of the env kind (``kart``:
             :class:`~kartrl.envs.sim.kart_env.KartEnv`; ``mk64``:
@@ -89,8 +92,14 @@ def make_agent_env(
     kind, gym_id = _parse_kind(env)
     size = _check_obs_size(obs_size)
     kwargs = dict(env_kwargs or {})
-    if frame_skip is not None and (not isinstance(frame_skip, int) or frame_skip < 1):
-        raise KartrlError(f"frame_skip must be a whole number of at least 1, got {frame_skip!r}")
+    if frame_skip is not None:
+        given = frame_skip
+        try:
+            frame_skip = operator.index(frame_skip)
+        except TypeError:
+            frame_skip = 0
+        if frame_skip < 1:
+            raise KartrlError(f"frame_skip must be a whole number of at least 1, got {given!r}")
 
     if kind == "kart":
         agent_env = _make_kart(track, size, grayscale, frame_skip, action_set, render_mode, kwargs)
@@ -98,7 +107,8 @@ def make_agent_env(
         base = _make_base(kind, gym_id, track, frame_skip, action_set, render_mode, kwargs)
         agent_env = GrayResize(base, size) if grayscale else _ColorResize(base, size)
     if seed is not None:
-        agent_env.reset(seed=seed)
+        if kind != "mk64":
+            agent_env.reset(seed=seed)
         agent_env.action_space.seed(seed)
     return agent_env
 
