@@ -8,7 +8,7 @@ A :class:`SupervisedConfig` has five sections:
 ``dagger``  the DAgger rounds (the model drives, the expert labels what it reaches);
 ``train``   the regression (Adam on the squared error of the normalised stick).
 
-Presets: ``cpu`` (default; about 5 minutes per track on one core) and ``tiny`` (seconds, for
+Presets: ``cpu`` (default; 1-3 minutes per track on one core) and ``tiny`` (seconds, for
 tests). Overrides are ``"section.field=value"`` strings, or a bare ``"field=value"`` when the
 field name is unique, exactly as in :mod:`kartrl.config` (its value parser is reused).
 
@@ -127,7 +127,7 @@ class DaggerConfig:
             mean time, then most landmarks) or ``last``.
     """
 
-    rounds: int = 5
+    rounds: int = 8
     episodes: int = 4
     beta: float = 0.5
     beta_decay: float = 0.5
