@@ -212,6 +212,13 @@ class DRQN(nn.Module):
         Returns:
             ``(q, state)``: Q of shape ``(B, T, n_actions)`` and the LSTM state after step T.
         """
+        feats, out, state = self._trunk(obs, state, burn_in)
+        return self._head(out, feats), state
+
+    def _trunk(
+        self, obs: torch.Tensor, state: LSTMState | None, burn_in: int = 0
+    ) -> tuple[torch.Tensor, torch.Tensor, LSTMState]:
+        """Conv features ``(B, T, F)``, LSTM outputs ``(B, T, hidden)`` and the state after."""
         b, t = obs.shape[:2]
         feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
         if state is None:
@@ -227,7 +234,7 @@ class DRQN(nn.Module):
             out = torch.cat([warm, rest], dim=1)
         else:
             out, state = self.lstm(feats, state)
-        return self._head(out, feats), state
+        return feats, out, state
 
     def _head(self, out: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
         head = self.cfg.head
@@ -248,6 +255,27 @@ class DRQN(nn.Module):
             state = self.initial_state(b, obs.device)
         out, _ = self.lstm(feats, state)
         return self.value(out), torch.softmax(self.attention(feats), dim=-1)
+
+    @torch.no_grad()
+    def streams(
+        self, obs: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[dict[str, torch.Tensor], LSTMState]:
+        """Q and the streams it is made of, per step, for analysis (runs without gradient).
+
+        Same inputs and state handling as :meth:`forward`. The dict always has ``"q"``
+        ``(B, T, n_actions)``, equal to what :meth:`forward` returns; the ``paper`` head adds
+        ``"v"`` (V, one per action) and ``"a"`` (the softmax weights A), with Q = V * A; the
+        ``dueling`` head adds ``"v"`` ``(B, T, 1)`` and ``"advantage"``; ``plain`` has only Q.
+        """
+        feats, out, state = self._trunk(obs, state)
+        parts = {"q": self._head(out, feats)}
+        if self.cfg.head == "paper":
+            parts["v"] = self.value(out)
+            parts["a"] = torch.softmax(self.attention(feats), dim=-1)
+        elif self.cfg.head == "dueling":
+            parts["v"] = self.value(out)
+            parts["advantage"] = self.advantage(out)
+        return parts, state
 
     @torch.no_grad()
     def step(
