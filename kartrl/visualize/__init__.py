@@ -1,0 +1,36 @@
+"""Pictures of a trained DRQN and its training (``kartrl visualize``).
+
+* :mod:`~kartrl.visualize.deconv` — Zeiler-Fergus deconvolution on the model's conv layers;
+* :mod:`~kartrl.visualize.frames` — the checkpoint and the frames a drive yields;
+* :mod:`~kartrl.visualize.sheet` — feature maps, deconvolutions and overlays per frame, and a
+  contact sheet;
+* :mod:`~kartrl.visualize.curves` — training curves from (live) run folders;
+* :mod:`~kartrl.visualize.streams` — A, V and Q of the paper head over one race;
+* :mod:`~kartrl.visualize.report` — all of it into a folder with ``index.html``.
+
+How to read the pictures: ``docs/visualize.md``.
+"""
+
+from kartrl.visualize.deconv import (
+    LAYERS,
+    Trace,
+    activation_signal,
+    project,
+    record,
+    strongest_channels,
+    top_reconstructions,
+)
+from kartrl.visualize.report import VisualizeResult, make_report, parse_layers
+
+__all__ = [
+    "LAYERS",
+    "Trace",
+    "VisualizeResult",
+    "activation_signal",
+    "make_report",
+    "parse_layers",
+    "project",
+    "record",
+    "strongest_channels",
+    "top_reconstructions",
+]
