@@ -85,70 +85,111 @@ def main_options(
 @app.command()
 def train(
     track: Annotated[
-        str, typer.Option(help="farm, raceway, mountain or a track .json file.")
-    ] = "farm",
-    preset: Annotated[str, typer.Option(help="paper (GPU), cpu (default) or tiny.")] = "cpu",
-    steps: Annotated[
-        int | None, typer.Option(min=1, help="Env steps to train for (default: the preset's).")
+        str | None,
+        typer.Option(help="farm, raceway, mountain or a track .json file. [default: farm]"),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed for torch, numpy and the env.")] = 0,
+    preset: Annotated[
+        str | None, typer.Option(help="paper (GPU), cpu or tiny. [default: cpu]")
+    ] = None,
+    steps: Annotated[
+        int | None,
+        typer.Option(min=1, help="Total env steps of the run (default: the preset's)."),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed for torch, numpy and the env. [default: 0]")
+    ] = None,
     run_dir: Annotated[
         str | None, typer.Option(help="Run folder (default: runs/<track>-<preset>-<time>).")
     ] = None,
-    device: Annotated[str, typer.Option(help="cpu, cuda or auto.")] = "auto",
+    device: Annotated[str | None, typer.Option(help="cpu, cuda or auto. [default: auto]")] = None,
     checkpoint_every: Annotated[
-        int | None, typer.Option(min=0, help="Env steps between checkpoints (0: at the end).")
+        int | None,
+        typer.Option(
+            min=0, help="Env steps between checkpoints + replay snapshots (0: at the end)."
+        ),
     ] = None,
     overrides: Annotated[
         list[str] | None,
         typer.Option("--set", help="Override any config field: --set train.lr=1e-3 (repeat)."),
     ] = None,
+    resume: Annotated[
+        str | None,
+        typer.Option(help="Continue the run in this folder exactly where it stopped."),
+    ] = None,
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
-    import signal
-    import threading
     import time
 
-    parse_tracks(track)
-    sets = list(overrides or [])
-    sets += [f"env.track={track}", f"train.seed={seed}", f"train.device={device}"]
-    if steps is not None:
-        sets.append(f"train.total_steps={steps}")
-    if checkpoint_every is not None:
-        sets.append(f"train.checkpoint_every={checkpoint_every}")
     with user_errors():
-        from kartrl.config import build_config
-
-        cfg = build_config(preset, sets)
-        from kartrl.console import LivePanel
+        from kartrl.config import apply_overrides, build_config
         from kartrl.runs import RunStore
-        from kartrl.train import make_env_factory
-        from kartrl.train import train as run_training
         from kartrl.train.learner import resolve_device
 
-        resolve_device(cfg.train.device)  # fail before creating a run folder
-        folder = run_dir or f"runs/{track}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
-        store = RunStore.create(folder, cfg)
-        stop = threading.Event()
-
-        def on_sigint(signum, frame):
-            if stop.is_set():  # a second Ctrl-C: stop at once
-                raise KeyboardInterrupt
-            stop.set()
-
-        previous = signal.signal(signal.SIGINT, on_sigint)
-        panel = LivePanel(console, title=f"kartrl train · {track} · {preset} · {folder}")
-        try:
-            result = run_training(cfg, make_env_factory(cfg), progress=panel, run=store, stop=stop)
-        finally:
-            signal.signal(signal.SIGINT, previous)
-            store.close()
+        changes = []
+        if steps is not None:
+            changes.append(f"train.total_steps={steps}")
+        if checkpoint_every is not None:
+            changes.append(f"train.checkpoint_every={checkpoint_every}")
+        if device is not None:
+            changes.append(f"train.device={device}")
+        if resume is not None:
+            if any(v is not None for v in (track, preset, seed, run_dir)) or overrides:
+                raise fail(
+                    "--resume continues a run with its own config: only --steps, "
+                    "--checkpoint-every and --device can be given with it"
+                )
+            store = RunStore.open(resume)
+            cfg = apply_overrides(store.config, changes)
+            resolve_device(cfg.train.device)
+            store.resume_point()  # fail now, not after building the learner
+            if cfg != store.config:
+                store.update_config(cfg)
+            folder = resume
+        else:
+            track, preset = track or "farm", preset or "cpu"
+            parse_tracks(track)
+            sets = [*(overrides or []), f"env.track={track}", f"train.seed={seed or 0}", *changes]
+            cfg = build_config(preset, sets)
+            resolve_device(cfg.train.device)  # fail before creating a run folder
+            folder = run_dir or f"runs/{track}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+            store = RunStore.create(folder, cfg)
+        result = _train_in_terminal(cfg, store, resume=resume is not None, folder=folder)
     how = "stopped by Ctrl-C" if result.stopped else "done"
     console.print(
         f"{how}: {result.steps:,} steps, {result.episodes:,} episodes, "
         f"{result.updates:,} updates; checkpoint {result.checkpoint}"
     )
-    console.print(f"race it: kartrl race --agent drqn --track {track} --checkpoint {folder}")
+    if result.stopped:
+        console.print(f"continue it: kartrl train --resume {folder}")
+    console.print(
+        f"race it: kartrl race --agent drqn --track {cfg.env.track} --checkpoint {folder}"
+    )
+
+
+def _train_in_terminal(cfg, store, resume: bool, folder: str):
+    """Run training with the live panel; the first Ctrl-C asks the loop to save and stop."""
+    import signal
+    import threading
+
+    from kartrl.console import LivePanel
+    from kartrl.train import make_env_factory
+    from kartrl.train import train as run_training
+
+    stop = threading.Event()
+
+    def on_sigint(signum, frame):
+        if stop.is_set():  # a second Ctrl-C: stop at once
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    title = f"kartrl train · {cfg.env.track} · {cfg.preset} · {folder}"
+    try:
+        return run_training(cfg, make_env_factory(cfg), progress=LivePanel(console, title),
+                            run=store, stop=stop, resume=resume)  # fmt: skip
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        store.close()
 
 
 @app.command()
@@ -221,6 +262,132 @@ def race(
     console.print(table)
     if video:
         console.print(f"video of the first race: {video}")
+
+
+runs_app = typer.Typer(help="List and inspect run folders.", no_args_is_help=True)
+app.add_typer(runs_app, name="runs")
+
+
+@runs_app.command("list")
+def runs_list(
+    folder: Annotated[str, typer.Argument(help="Folder holding run folders.")] = "runs",
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+):
+    """One line per run: steps, episodes, best reward, finish rate, last checkpoint."""
+    with user_errors():
+        from kartrl.runs.summary import find_runs, summarize_run
+
+        rows = [summarize_run(p) for p in find_runs(folder)]
+    if as_json:
+        for row in rows:
+            row.pop("config")
+        sys.stdout.write(json.dumps(rows, indent=2) + "\n")
+        return
+    table = Table(title=f"runs in {folder}")
+    for col in ("Run", "Track", "Preset", "Steps", "Episodes", "Best reward",
+                "Finished", "Checkpoint"):  # fmt: skip
+        table.add_column(col, justify="left" if col in ("Run", "Track", "Preset") else "right")
+    for r in rows:
+        rate = r["finish_rate_recent"]
+        table.add_row(
+            r["run"], r["track"], r["preset"], f"{r['steps']:,}/{r['total_steps']:,}",
+            f"{r['episodes']:,}", fmt_time(r["best_reward"]),
+            "—" if rate is None else f"{100 * rate:.0f} %", r["latest_checkpoint"] or "—",
+        )  # fmt: skip
+    console.print(table)
+
+
+@runs_app.command("show")
+def runs_show(
+    run: Annotated[str, typer.Argument(help="A run folder.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+):
+    """Everything about one run: progress, results, checkpoints and the full config."""
+    with user_errors():
+        from kartrl.runs.summary import summarize_run
+
+        info = summarize_run(run)
+    if as_json:
+        sys.stdout.write(json.dumps(info, indent=2) + "\n")
+        return
+    table = Table(show_header=False, title=f"run {run}")
+    table.add_column(style="bold")
+    table.add_column()
+    for key, value in info.items():
+        if key == "config":
+            continue
+        if isinstance(value, list):
+            value = ", ".join(value) if value else "—"
+        table.add_row(key.replace("_", " "), "—" if value is None else str(value))
+    console.print(table)
+    console.print_json(json.dumps(info["config"]))
+
+
+@app.command()
+def visualize(
+    checkpoint: Annotated[
+        str | None,
+        typer.Option(
+            help="Checkpoint file or run folder (its latest); default: the shipped farm model "
+            "models/drqn-farm.h5."
+        ),
+    ] = None,
+    layer: Annotated[
+        str, typer.Option(help="conv1, conv2, conv3, conv4, a comma list, or all.")
+    ] = "conv4",
+    track: Annotated[
+        str | None, typer.Option(help="Track to drive (default: the one the model learned).")
+    ] = None,
+    frames: Annotated[int, typer.Option(help="Frames to analyse, spread over the drive.")] = 6,
+    top: Annotated[int, typer.Option(help="Strongest channels deconvolved per frame.")] = 4,
+    out: Annotated[str, typer.Option(help="Output folder (PNGs and index.html).")] = (
+        "visualize-out"
+    ),
+    run: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--run",
+            help="Run folder to draw training curves of (repeat to overlay runs); without "
+            "--checkpoint, only curves (and --streams) are drawn.",
+        ),
+    ] = None,
+    streams: Annotated[
+        bool, typer.Option("--streams", help="Plot A, V and Q over one greedy race.")
+    ] = False,
+    driver: Annotated[
+        str, typer.Option(help="Who drives for the frames: policy (greedy, ε=0) or expert.")
+    ] = "policy",
+    steps: Annotated[int, typer.Option(help="Agent steps driven to pick frames from.")] = 300,
+    seed: Annotated[int, typer.Option(help="Seed of the drive and the race.")] = 0,
+):
+    """Pictures of what the network sees: feature maps, deconvolution, curves, race streams."""
+    if track is not None and len(parse_tracks(track)) != 1:
+        raise fail(f"--track takes one track, got {track!r}")
+    with user_errors():
+        from kartrl.visualize import make_report
+
+        with console.status("making pictures…", spinner="dots"):
+            result = make_report(
+                checkpoint=checkpoint,
+                layers=layer,
+                track=track,
+                frames=frames,
+                top=top,
+                out=out,
+                runs=list(run or []),
+                streams=streams,
+                driver=driver,
+                steps=steps,
+                seed=seed,
+            )
+    for note in result.notes:
+        console.print(f"  {note}", highlight=False)
+    pngs = sum(1 for f in result.files if f.suffix == ".png")
+    console.print(
+        f"wrote {pngs} picture(s) to {result.out}; open {result.index}",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 @contextmanager

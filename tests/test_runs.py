@@ -9,7 +9,7 @@ import torch
 
 import kartrl
 from kartrl.config import build_config
-from kartrl.runs import RunError, RunStore, load_checkpoint
+from kartrl.runs import SCHEMA_VERSION, RunError, RunStore, load_checkpoint
 from kartrl.train import Learner, load_policy
 
 
@@ -51,7 +51,10 @@ def test_run_file_has_versions_config_and_tables(tmp_path):
         run.append_update({"step": 4, "loss": 0.5, "mean_q": 1.0, "td_error": 0.2, "lr": 0.01})
         run.append_update({"step": 8, "loss": 0.4, "mean_q": 1.1, "td_error": 0.1, "lr": 0.01})
     with h5py.File(tmp_path / "r" / "run.h5", "r") as f:
-        assert f.attrs["schema_version"] == 1 and f.attrs["kartrl_version"] == kartrl.__version__
+        assert (
+            f.attrs["schema_version"] == SCHEMA_VERSION
+            and f.attrs["kartrl_version"] == kartrl.__version__
+        )
     again = RunStore.open(tmp_path / "r")
     assert again.config == cfg
     episodes = again.read_table("episodes")

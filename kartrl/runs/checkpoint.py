@@ -35,7 +35,10 @@ class Checkpoint:
         counters: learner/loop counters.
         epsilon: exploration rate at save time.
         rng: ``{"torch": uint8 tensor, "numpy": bit-generator state dict}``.
-        extra: optional arrays stored beside (e.g. a replay snapshot).
+        extra: optional arrays stored beside.
+        schema_version: the file's schema version (1 cannot be resumed from).
+        actor: the episode in progress (``None`` in version 1 files).
+        replay_snapshot: file name of the matching replay snapshot (``None`` in version 1).
     """
 
     path: Path
@@ -49,6 +52,9 @@ class Checkpoint:
     epsilon: float
     rng: dict[str, Any]
     extra: dict[str, np.ndarray] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+    actor: dict[str, Any] | None = None
+    replay_snapshot: str | None = None
 
     def learner_state(self) -> dict[str, Any]:
         """The dict :meth:`kartrl.train.learner.Learner.load_state_dict` takes."""
@@ -107,8 +113,14 @@ def save_checkpoint(
     torch_rng: torch.Tensor | None = None,
     numpy_rng: dict[str, Any] | None = None,
     extra: Mapping[str, np.ndarray] | None = None,
+    actor: Mapping[str, Any] | None = None,
+    replay_snapshot: str | None = None,
 ) -> Path:
-    """Write a checkpoint to ``path`` atomically (temp file in the same folder, then rename)."""
+    """Write a checkpoint to ``path`` atomically (temp file in the same folder, then rename).
+
+    ``actor`` is the actor's episode in progress (arrays go to datasets, the rest to JSON);
+    ``replay_snapshot`` names the snapshot file written for the same step.
+    """
     from kartrl import __version__
 
     path = Path(path)
@@ -135,7 +147,17 @@ def save_checkpoint(
             g = f.create_group("extra")
             for key, value in (extra or {}).items():
                 g.create_dataset(key, data=np.asarray(value))
+            if actor is not None:
+                arrays = {k: v for k, v in actor.items() if isinstance(v, np.ndarray)}
+                g = f.create_group("actor")
+                for key, value in arrays.items():
+                    g.create_dataset(key, data=value)
+                f.attrs["actor"] = json.dumps({k: v for k, v in actor.items() if k not in arrays})
+            if replay_snapshot is not None:
+                f.attrs["replay_snapshot"] = str(replay_snapshot)
             f.attrs["complete"] = True
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -181,7 +203,10 @@ def load_checkpoint(
                 raise RunError(f"{path} is not a kartrl checkpoint")
             version = int(f.attrs.get("schema_version", -1))
             if version > SCHEMA_VERSION or version < 1:
-                raise RunError(f"{path}: unsupported checkpoint schema version {version}")
+                raise RunError(
+                    f"{path}: checkpoint schema version {version} is not readable by this "
+                    f"kartrl (it reads versions 1 to {SCHEMA_VERSION})"
+                )
             if not f.attrs.get("complete", False):
                 raise RunError(f"{path}: checkpoint is incomplete")
             config = Config.from_dict(json.loads(f.attrs["config"]))
@@ -195,6 +220,12 @@ def load_checkpoint(
             step = int(f.attrs["step"])
             epsilon = float(f.attrs["epsilon"])
             extra = {k: np.array(v) for k, v in f["extra"].items()} if "extra" in f else {}
+            actor = None
+            if "actor" in f.attrs:
+                actor = json.loads(f.attrs["actor"])
+                actor.update({k: np.array(v) for k, v in f["actor"].items()})
+            snapshot = f.attrs.get("replay_snapshot")
+            snapshot = None if snapshot is None else str(snapshot)
     except RunError:
         raise
     except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
@@ -227,4 +258,7 @@ def load_checkpoint(
         epsilon=epsilon,
         rng={"torch": torch_rng, "numpy": numpy_rng},
         extra=extra,
+        schema_version=version,
+        actor=actor,
+        replay_snapshot=snapshot,
     )

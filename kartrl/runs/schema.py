@@ -6,6 +6,7 @@ Run folder layout::
                                     created; groups episodes/, updates/ of 1-D resizable datasets
     <run>/checkpoints/step_XXXXXXXX.h5
     <run>/checkpoints/latest        text: the file name of the newest complete checkpoint
+    <run>/snapshots/replay_XXXXXXXX.h5   the replay buffer at that step (see snapshot.py)
 
 Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
 
@@ -15,7 +16,13 @@ Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
     target/<state_dict key>         target network tensors
     optimizer/state/<i>/<key>       optimiser per-parameter tensors; attrs param_groups (JSON)
     rng/torch                       torch CPU RNG state (uint8)
-    extra/<name>                    optional arrays (a later issue puts the replay snapshot here)
+    actor/<name>                    the episode in progress: obs frame, LSTM h and c; attr
+                                    ``actor`` (JSON): env state, episode reward/length (v2)
+    attrs replay_snapshot           file name of the matching snapshot in ../snapshots (v2)
+    extra/<name>                    optional arrays
+
+Versions: 1 (kartrl 0.1.0 before resume): model, target, optimiser, counters, RNG — enough to
+race and evaluate, not to resume. 2: adds the actor state and the replay snapshot.
 """
 
 from __future__ import annotations
@@ -26,13 +33,15 @@ __all__ = [
     "SCHEMA_VERSION",
     "RUN_KIND",
     "CHECKPOINT_KIND",
+    "SNAPSHOT_KIND",
     "EPISODE_FIELDS",
     "UPDATE_FIELDS",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 RUN_KIND = "kartrl.run"
 CHECKPOINT_KIND = "kartrl.checkpoint"
+SNAPSHOT_KIND = "kartrl.replay"
 
 EPISODE_FIELDS: dict[str, type] = {
     "step": np.int64,  # global env step at the episode end

@@ -1,16 +1,22 @@
 """``RunStore``: one folder per run, tables in ``run.h5``, checkpoints beside it.
 
 Rows are buffered in memory and appended to the resizable ``episodes/*`` and ``updates/*``
-datasets on :meth:`RunStore.flush` (automatically every ``flush_every`` seconds and on close);
-the file is open only during a flush, so a crash between flushes loses at most the buffered rows.
-Checkpoints are separate files written atomically (see :mod:`kartrl.runs.checkpoint`) with a
-``latest`` pointer file replaced atomically after each one.
+datasets on :meth:`RunStore.flush` (automatically every ``flush_every`` seconds and on close).
+A flush never edits ``run.h5`` in place: it copies it, appends to the copy and renames the copy
+over it, so a crash at any moment leaves the previous complete file, and a reader (plots,
+``kartrl runs``) can open ``run.h5`` read-only at any time while training writes it.
+
+Checkpoints and replay snapshots are separate files written atomically (see
+:mod:`kartrl.runs.checkpoint` and :mod:`kartrl.runs.snapshot`), the snapshot first, then the
+checkpoint that names it, then the ``latest`` pointer; older snapshots are deleted only after
+that, so there is always one complete checkpoint + snapshot pair to resume from.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -19,9 +25,10 @@ import h5py
 import numpy as np
 
 from kartrl.config import Config
-from kartrl.runs.checkpoint import resolve_checkpoint, save_checkpoint
+from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.schema import EPISODE_FIELDS, RUN_KIND, SCHEMA_VERSION, UPDATE_FIELDS
+from kartrl.runs.snapshot import load_snapshot, save_snapshot
 
 __all__ = ["RunStore"]
 
@@ -43,10 +50,12 @@ class RunStore:
         self.root = Path(root)
         self.path = self.root / self.FILE
         self.checkpoint_dir = self.root / "checkpoints"
+        self.snapshot_dir = self.root / "snapshots"
         self.flush_every = float(flush_every)
         self._rows: dict[str, list[dict[str, Any]]] = {name: [] for name in _TABLES}
         self._last_flush = time.monotonic()
         self._config: Config | None = None
+        self.schema_version = SCHEMA_VERSION
 
     # --- creating and opening -------------------------------------------------------------
     @classmethod
@@ -81,18 +90,32 @@ class RunStore:
         if not store.path.is_file():
             raise RunError(f"{root} is not a run folder (no {cls.FILE})")
         try:
-            with h5py.File(store.path, "r") as f:
+            with h5py.File(store.path, "r", locking=False) as f:
                 if f.attrs.get("kind") != RUN_KIND:
                     raise RunError(f"{store.path} is not a kartrl run file")
                 version = int(f.attrs.get("schema_version", -1))
                 if not 1 <= version <= SCHEMA_VERSION:
-                    raise RunError(f"{store.path}: unsupported schema version {version}")
+                    raise RunError(
+                        f"{store.path}: run schema version {version} is not readable by this "
+                        f"kartrl (it reads versions 1 to {SCHEMA_VERSION})"
+                    )
+                store.schema_version = version
                 store._config = Config.from_dict(json.loads(f.attrs["config"]))
         except RunError:
             raise
         except (OSError, KeyError, ValueError) as exc:
             raise RunError(f"cannot read {store.path}: {exc}") from exc
         return store
+
+    def update_config(self, config: Config) -> None:
+        """Record a changed config (a resumed run given more steps, another device)."""
+        self.flush()
+
+        def write(f: h5py.File) -> None:
+            f.attrs["config"] = json.dumps(config.to_dict())
+
+        self._rewrite(write)
+        self._config = config
 
     @property
     def config(self) -> Config:
@@ -119,11 +142,12 @@ class RunStore:
             self.flush()
 
     def flush(self) -> None:
-        """Append buffered rows to ``run.h5``."""
+        """Append buffered rows to ``run.h5`` (copy, append, rename: never in place)."""
         self._last_flush = time.monotonic()
         if not any(self._rows.values()):
             return
-        with h5py.File(self.path, "a") as f:
+
+        def append(f: h5py.File) -> None:
             for table, rows in self._rows.items():
                 if not rows:
                     continue
@@ -133,14 +157,44 @@ class RunStore:
                     n = ds.shape[0]
                     ds.resize((n + len(column),))
                     ds[n:] = column
-                rows.clear()
+
+        self._rewrite(append)
+        for rows in self._rows.values():
+            rows.clear()
+
+    def _rewrite(self, edit) -> None:
+        """Apply ``edit(h5py.File)`` to a copy of ``run.h5``, then rename the copy over it."""
+        tmp = self.path.with_name(self.FILE + ".tmp")
+        shutil.copyfile(self.path, tmp)
+        try:
+            with h5py.File(tmp, "a") as f:
+                edit(f)
+                f.flush()
+                os.fsync(f.id.get_vfd_handle())
+            os.replace(tmp, self.path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+    def truncate_after(self, step: int) -> None:
+        """Drop table rows newer than ``step`` (written after the checkpoint a resume uses)."""
+        self.flush()
+
+        def cut(f: h5py.File) -> None:
+            for table in _TABLES:
+                steps = np.array(f[table]["step"])
+                keep = int(np.searchsorted(steps, step, side="right"))
+                for ds in f[table].values():
+                    ds.resize((keep,))
+
+        self._rewrite(cut)
 
     def read_table(self, table: str) -> dict[str, np.ndarray]:
         """All rows of ``episodes`` or ``updates`` written so far, column by column."""
         if table not in _TABLES:
             raise ValueError(f"unknown table {table!r}: expected one of {sorted(_TABLES)}")
         self.flush()
-        with h5py.File(self.path, "r") as f:
+        with h5py.File(self.path, "r", locking=False) as f:
             return {name: np.array(ds) for name, ds in f[table].items()}
 
     # --- checkpoints ----------------------------------------------------------------------
@@ -148,18 +202,71 @@ class RunStore:
         """``checkpoints/step_XXXXXXXX.h5`` for ``step``."""
         return self.checkpoint_dir / f"step_{int(step):08d}.h5"
 
-    def save_checkpoint(self, step: int, **payload: Any) -> Path:
+    def snapshot_path(self, step: int) -> Path:
+        """``snapshots/replay_XXXXXXXX.h5`` for ``step``."""
+        return self.snapshot_dir / f"replay_{int(step):08d}.h5"
+
+    def save_checkpoint(
+        self, step: int, *, replay_state: dict[str, Any] | None = None, **payload: Any
+    ) -> Path:
         """Write a checkpoint (arguments of :func:`save_checkpoint`) and point ``latest`` at it.
 
+        With ``replay_state`` the replay snapshot for the same step is written first and named
+        in the checkpoint; once ``latest`` points at the new pair, older snapshots are removed.
         Rows buffered so far are flushed first, so the tables are at least as new as it.
         """
         self.flush()
-        path = save_checkpoint(self.checkpoint_path(step), step=step, **payload)
+        snapshot = None
+        if replay_state is not None:
+            snapshot = save_snapshot(self.snapshot_path(step), replay_state, step).name
+        path = save_checkpoint(
+            self.checkpoint_path(step), step=step, replay_snapshot=snapshot, **payload
+        )
         pointer = self.checkpoint_dir / "latest"
         tmp = pointer.with_name("latest.tmp")
         tmp.write_text(path.name + "\n")
         os.replace(tmp, pointer)
+        if snapshot is not None:
+            for old in self.snapshot_dir.glob("replay_*.h5"):
+                if old.name != snapshot:
+                    old.unlink()
         return path
+
+    def remove_temporaries(self) -> list[Path]:
+        """Delete ``*.tmp`` files left by writes that were cut off (they are never read)."""
+        stale = [p for d in (self.root, self.checkpoint_dir, self.snapshot_dir) if d.is_dir()
+                 for p in d.glob("*.tmp")]  # fmt: skip
+        for p in stale:
+            p.unlink()
+        return stale
+
+    def checkpoints(self) -> list[Path]:
+        """Checkpoint files, oldest first."""
+        return sorted(self.checkpoint_dir.glob("step_*.h5"))
+
+    def resume_point(self) -> tuple[Checkpoint, dict[str, Any]]:
+        """The newest checkpoint that can be resumed from, with its replay snapshot's state.
+
+        Checkpoints that cannot be read (cut off, corrupt) or whose snapshot is missing or
+        unreadable are passed over for the one before; :class:`RunError` says why none fits.
+        """
+        problems = []
+        for path in reversed(self.checkpoints()):
+            try:
+                ckpt = load_checkpoint(path)
+                if ckpt.schema_version < 2 or ckpt.replay_snapshot is None:
+                    raise RunError(
+                        f"{path.name} has schema version {ckpt.schema_version} and no replay "
+                        "snapshot: it can be raced and evaluated but not resumed"
+                    )
+                step, state = load_snapshot(self.snapshot_dir / ckpt.replay_snapshot)
+                if step != ckpt.step:
+                    raise RunError(f"{ckpt.replay_snapshot} is for step {step}, not {ckpt.step}")
+                return ckpt, state
+            except RunError as exc:
+                problems.append(str(exc))
+        detail = f": {problems[0]}" if problems else " (no checkpoints yet)"
+        raise RunError(f"{self.root}: nothing to resume from{detail}")
 
     def latest_checkpoint(self) -> Path | None:
         """The newest complete checkpoint, or ``None``."""

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from kartrl.envs.state import get_env_state, set_env_state
 from kartrl.model import DRQN
 from kartrl.replay.buffer import SequenceReplay
 
@@ -134,6 +135,41 @@ class Actor:
         row = self._episode_row(info, epsilon, step)
         self.obs = None
         return StepResult(reward, True, row, info)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The episode in progress, for an exact resume: the env's state (when the env can be
+        frozen, see :mod:`kartrl.envs.state`), the current frame, the LSTM state and the
+        episode's running reward and length. Arrays stay numpy; everything else is JSON-able."""
+        env_state = get_env_state(self.env) if self.obs is not None else None
+        if env_state is None:
+            return {"in_episode": False}
+        h, c = self.state
+        return {
+            "in_episode": True,
+            "env": env_state,
+            "obs": self.obs.copy(),
+            "h": h.detach().cpu().numpy(),
+            "c": c.detach().cpu().numpy(),
+            "episode_start": bool(self.episode_start),
+            "ep_reward": float(self._ep_reward),
+            "ep_length": int(self._ep_length),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue the episode saved by :meth:`state_dict`; without one, the next
+        :meth:`step` starts a new episode."""
+        if not state.get("in_episode"):
+            self.obs = None
+            return
+        set_env_state(self.env, state["env"])
+        self.obs = as_frame(state["obs"], self.obs_shape)
+        self.state = (
+            torch.as_tensor(state["h"]).to(self.device),
+            torch.as_tensor(state["c"]).to(self.device),
+        )
+        self.episode_start = bool(state["episode_start"])
+        self._ep_reward = float(state["ep_reward"])
+        self._ep_length = int(state["ep_length"])
 
     def _episode_row(self, info: dict[str, Any], epsilon: float, step: int) -> dict[str, Any]:
         return {

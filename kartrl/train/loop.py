@@ -105,6 +105,7 @@ def train(
     progress: Progress | None = None,
     run: RunStore | None = None,
     stop: StopFlag = None,
+    resume: bool = False,
 ) -> TrainResult:
     """Train a DRQN on the env from ``env_factory`` as configured by ``cfg``.
 
@@ -115,6 +116,10 @@ def train(
         progress: receives episode rows, update rows, status and messages.
         run: run folder to write tables and checkpoints to (``None``: nothing is written).
         stop: stop flag (``threading.Event`` or callable); checked after every env step.
+        resume: continue ``run`` from its newest resumable checkpoint: learner, optimiser,
+            replay contents, random states, the episode in progress and the step counter are
+            restored, and table rows written after that checkpoint are dropped. With the same
+            config (``total_steps`` may grow), the result equals an uninterrupted run.
 
     Returns:
         a :class:`TrainResult` with the counters, the learner and the last checkpoint path.
@@ -150,18 +155,37 @@ def train(
             epsilon=epsilon,
             torch_rng=torch.get_rng_state(),
             numpy_rng=rng.bit_generator.state,
+            actor=actor.state_dict(),
+            replay_state=replay.state_dict(),
         )
         progress.message(f"checkpoint {path.name}")
         return path
 
     # --- the loop --------------------------------------------------------------------------
+    start = 0
+    if resume:
+        if run is None:
+            raise ValueError("resume=True needs the run to resume")
+        ckpt, replay_state = run.resume_point()
+        learner.load_state_dict(ckpt.learner_state())
+        replay.load_state_dict(replay_state)
+        rng.bit_generator.state = ckpt.rng["numpy"]
+        if ckpt.rng["torch"] is not None:
+            torch.set_rng_state(ckpt.rng["torch"])
+        actor.load_state_dict(ckpt.actor or {})
+        start = ckpt.step
+        run.truncate_after(start)
+        run.remove_temporaries()
+    else:
+        actor.reset(seed=t.seed)
     progress.start(t.total_steps)
-    actor.reset(seed=t.seed)
-    step, stopped, last_ckpt, epsilon = 0, False, None, epsilon_at(0)
+    if resume:
+        progress.message(f"resumed from {ckpt.path.name} at step {start:,}")
+    steps_done, stopped, last_ckpt, epsilon = start, False, None, epsilon_at(start)
     started = last_status = time.monotonic()
-    status_step, status_updates = 0, 0
+    status_step, status_updates = start, learner.updates
     try:
-        for step in range(t.total_steps):
+        for step in range(start, t.total_steps):
             epsilon = epsilon_at(step)
             result = actor.step(epsilon, step=step + 1)
             if result.done:
@@ -203,11 +227,11 @@ def train(
                 )
                 last_status, status_step, status_updates = now, step + 1, learner.updates
 
+            steps_done = step + 1
             if _should_stop(stop):
                 stopped = True
                 progress.message(f"stop requested at step {step + 1}; saving")
                 break
-        steps_done = step + 1 if t.total_steps > 0 else 0
         if last_ckpt is None or not last_ckpt.name.endswith(f"{steps_done:08d}.h5"):
             last_ckpt = checkpoint(steps_done, epsilon) or last_ckpt
         if run is not None:

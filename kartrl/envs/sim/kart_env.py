@@ -225,6 +225,29 @@ class KartEnv(gym.Env):
             self._screen = Renderer(self.track, h, w, grayscale=False, hud=self.hud)
         return self._draw(self._screen).copy()
 
+    # --- saving and restoring a race in progress (for exact resume) -------------------------
+    _RACE_FIELDS = ("_index", "_distance", "_landmark", "_frames", "_since_landmark",
+                    "_finished", "_dnf", "_surface")  # fmt: skip
+
+    def get_state(self) -> dict:
+        """The race in progress as plain JSON-able values (kart, progress, random state)."""
+        k = self.kart
+        return {
+            "kart": [k.x, k.y, k.heading, k.speed, k.steer, bool(k.wall_hit)],
+            "race": {name: getattr(self, name) for name in self._RACE_FIELDS},
+            "np_random": self.np_random.bit_generator.state,
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Continue the race saved by :meth:`get_state` (same track and settings)."""
+        x, y, heading, speed, steer, wall_hit = state["kart"]
+        self.kart = KartState(float(x), float(y), float(heading), float(speed), float(steer),
+                              bool(wall_hit))  # fmt: skip
+        for name in self._RACE_FIELDS:
+            value = state["race"][name]
+            setattr(self, name, type(getattr(self, name))(value))
+        self.np_random.bit_generator.state = state["np_random"]
+
     # --- internals -----------------------------------------------------------------------
     def _advance_progress(self) -> None:
         """Follow the kart along the centre line; progress never outruns the kart's travel."""

@@ -1,0 +1,69 @@
+"""What is in a run folder, at a glance: for ``kartrl runs`` and scripts.
+
+Reads only: safe on a run that is training (``run.h5`` is replaced atomically by the writer).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kartrl.runs.errors import RunError
+from kartrl.runs.store import RunStore
+
+
+def find_runs(folder: str | Path) -> list[Path]:
+    """Run folders directly in ``folder`` (or ``folder`` itself if it is one), sorted."""
+    folder = Path(folder)
+    if (folder / RunStore.FILE).is_file():
+        return [folder]
+    if not folder.is_dir():
+        raise RunError(f"{folder} is not a folder")
+    return sorted(p for p in folder.iterdir() if (p / RunStore.FILE).is_file())
+
+
+def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
+    """Steps, episodes, rewards, finish rate and checkpoints of one run folder."""
+    store = RunStore.open(path)
+    cfg = store.config
+    episodes = store.read_table("episodes")
+    updates = store.read_table("updates")
+    checkpoints = store.checkpoints()
+    latest = store.latest_checkpoint()
+    snapshots = sorted(store.snapshot_dir.glob("replay_*.h5"))
+    rewards = episodes["reward"]
+    finished = episodes["finished"].astype(bool)
+    first = int(np.argmax(finished)) + 1 if finished.any() else None
+
+    def number(x) -> float | None:
+        return None if x is None or math.isnan(float(x)) else round(float(x), 4)
+
+    return {
+        "run": str(path),
+        "track": cfg.env.track,
+        "preset": cfg.preset,
+        "schema_version": store.schema_version,
+        "total_steps": cfg.train.total_steps,
+        "steps": int(
+            max(
+                episodes["step"].max(initial=0),
+                updates["step"].max(initial=0),
+                int(latest.stem.split("_")[1]) if latest else 0,
+            )
+        ),  # fmt: skip
+        "episodes": int(len(rewards)),
+        "updates": int(len(updates["loss"])),
+        "best_reward": number(rewards.max()) if len(rewards) else None,
+        "mean_reward_recent": number(rewards[-recent:].mean()) if len(rewards) else None,
+        "finish_rate_recent": number(finished[-recent:].mean()) if len(rewards) else None,
+        "finished": int(finished.sum()),
+        "first_finish_episode": first,
+        "best_race_time": number(episodes["race_time"][finished].min()) if first else None,
+        "checkpoints": [p.name for p in checkpoints],
+        "latest_checkpoint": latest.name if latest else None,
+        "replay_snapshot": snapshots[-1].name if snapshots else None,
+        "config": cfg.to_dict(),
+    }

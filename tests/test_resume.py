@@ -1,0 +1,210 @@
+"""Runs that survive anything: exact resume, SIGKILL mid-snapshot, bad files, old schemas."""
+
+import hashlib
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from kartrl.cli import app
+from kartrl.config import build_config
+from kartrl.progress import Progress
+from kartrl.runs import RunError, RunStore, load_checkpoint
+from kartrl.runs.summary import summarize_run
+from kartrl.train import make_env_factory, train
+
+runner = CliRunner()
+TOTAL = 120  # tiny episodes are 50 steps: checkpoints at 60 fall mid-episode
+
+
+def tiny(total=TOTAL, every=60):
+    return build_config("tiny", [f"train.total_steps={total}", f"train.checkpoint_every={every}"])
+
+
+def folder_digest(path):
+    """Names, sizes and contents of every file below ``path``."""
+    out = {}
+    for root, _, files in os.walk(path):
+        for name in files:
+            p = os.path.join(root, name)
+            with open(p, "rb") as f:
+                out[os.path.relpath(p, path)] = hashlib.sha256(f.read()).hexdigest()
+    return out
+
+
+def assert_same_run(a_dir, b_dir, a_result, b_result):
+    a, b = RunStore.open(a_dir), RunStore.open(b_dir)
+    for table in ("episodes", "updates"):
+        ta, tb = a.read_table(table), b.read_table(table)
+        for column in ("step", "reward" if table == "episodes" else "loss"):
+            assert np.array_equal(ta[column], tb[column]), (table, column)
+    sa, sb = a_result.learner.online.state_dict(), b_result.learner.online.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory):
+    """The reference: TOTAL steps without interruption."""
+    path = tmp_path_factory.mktemp("straight") / "run"
+    cfg = tiny()
+    result = train(cfg, make_env_factory(cfg), run=RunStore.create(path, cfg))
+    return path, result
+
+
+def test_half_then_resume_equals_straight(tmp_path, straight_run):
+    path = tmp_path / "run"
+    half = tiny(total=TOTAL // 2)
+    train(half, make_env_factory(half), run=RunStore.create(path, half))
+    store = RunStore.open(path)
+    store.update_config(tiny())  # --steps 240 on resume
+    result = train(tiny(), make_env_factory(tiny()), run=store, resume=True)
+    assert result.steps == TOTAL
+    assert_same_run(straight_run[0], path, straight_run[1], result)
+
+
+def test_sigkill_while_writing_a_snapshot_resumes_from_the_last_complete_one(
+    tmp_path, straight_run
+):
+    path = tmp_path / "run"
+    script = tmp_path / "child.py"
+    script.write_text(
+        textwrap.dedent(f"""
+        import os, signal, sys
+        import h5py
+        from kartrl.config import build_config
+        from kartrl.runs import RunStore
+        from kartrl.train import make_env_factory, train
+
+        create = h5py.Group.create_dataset
+
+        def create_then_die(self, name, *args, **kwargs):
+            ds = create(self, name, *args, **kwargs)
+            if self.file.filename.endswith("replay_00000060.h5.tmp") and name == "store/obs":
+                self.file.flush()
+                os.kill(os.getpid(), signal.SIGKILL)  # half-written snapshot
+            return ds
+
+        h5py.Group.create_dataset = create_then_die
+        cfg = build_config("tiny", ["train.total_steps={TOTAL}", "train.checkpoint_every=30"])
+        train(cfg, make_env_factory(cfg), run=RunStore.create(sys.argv[1], cfg))
+    """)
+    )
+    child = subprocess.run([sys.executable, str(script), str(path)], capture_output=True)
+    assert child.returncode == -signal.SIGKILL, child.stderr.decode()
+    assert (path / "snapshots" / "replay_00000060.h5.tmp").exists()  # the cut-off write
+    assert not (path / "snapshots" / "replay_00000060.h5").exists()
+    assert (path / "checkpoints" / "latest").read_text().strip() == "step_00000030.h5"
+    store = RunStore.open(path)
+    ckpt, _ = store.resume_point()
+    assert ckpt.step == 30
+    result = train(tiny(), make_env_factory(tiny()), run=store, resume=True)
+    assert result.steps == TOTAL
+    assert not (path / "snapshots" / "replay_00000060.h5.tmp").exists()
+    assert_same_run(straight_run[0], path, straight_run[1], result)
+
+
+def test_cli_resume_continues_and_keeps_total(tmp_path):
+    path = tmp_path / "run"
+    args = ["train", "--preset", "tiny", "--steps", "60", "--checkpoint-every", "30",
+            "--run-dir", str(path)]  # fmt: skip
+    assert runner.invoke(app, args).exit_code == 0
+    result = runner.invoke(app, ["train", "--resume", str(path), "--steps", "90"])
+    assert result.exit_code == 0, result.output
+    assert "resumed from step_00000060.h5" in result.output
+    assert summarize_run(path)["total_steps"] == 90
+    assert load_checkpoint(path).step == 90
+    bad = runner.invoke(app, ["train", "--resume", str(path), "--preset", "cpu"])
+    assert bad.exit_code == 2 and "only --steps" in bad.output
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory):
+    good = tmp_path_factory.mktemp("good") / "run"
+    cfg = tiny(total=60, every=60)
+    train(cfg, make_env_factory(cfg), run=RunStore.create(good, cfg))
+    return good
+
+
+def _make_bad_files(tmp_path, good):
+    ckpt = good / "checkpoints" / "step_00000060.h5"
+    data = ckpt.read_bytes()
+    truncated = tmp_path / "truncated.h5"
+    truncated.write_bytes(data[: len(data) // 2])
+    garbage = tmp_path / "garbage.h5"
+    garbage.write_bytes(b"\x89HDF\r\n\x1a\n" + os.urandom(4000))
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f.create_dataset("weights", data=np.zeros(3))
+    return {"truncated": truncated, "garbage": garbage, "foreign": foreign}
+
+
+def test_bad_files_give_one_line_and_exit_2_and_change_nothing(tmp_path, good_run):
+    bad = _make_bad_files(tmp_path, good_run)
+    for kind, path in bad.items():
+        run = tmp_path / f"run-{kind}"
+        (run / "checkpoints").mkdir(parents=True)
+        (run / "run.h5").write_bytes(path.read_bytes())
+        (run / "checkpoints" / "step_00000060.h5").write_bytes(path.read_bytes())
+        (run / "checkpoints" / "latest").write_text("step_00000060.h5\n")
+        before = folder_digest(run)
+        for args in (["race", "--checkpoint", str(path)], ["race", "--checkpoint", str(run)],
+                     ["train", "--resume", str(run)], ["runs", "show", str(run)]):  # fmt: skip
+            result = runner.invoke(app, args)
+            assert result.exit_code == 2, (kind, args, result.output)
+            lines = result.output.strip().splitlines()
+            assert len(lines) == 1 and lines[0].startswith("error:"), (kind, args, lines)
+        assert folder_digest(run) == before, kind
+
+
+def test_older_and_newer_schema_versions(tmp_path, good_run):
+    good = tmp_path / "copy"
+    shutil.copytree(good_run, good)
+    ckpt = good / "checkpoints" / "step_00000060.h5"
+    with h5py.File(ckpt, "a") as f:  # what kartrl 0.1.0 wrote before resume existed
+        f.attrs["schema_version"] = 1
+        del f.attrs["actor"], f.attrs["replay_snapshot"]
+        del f["actor"]
+    assert load_checkpoint(ckpt).schema_version == 1  # still races
+    assert runner.invoke(app, ["race", "--checkpoint", str(good), "--episodes", "1"]).exit_code == 0
+    result = runner.invoke(app, ["train", "--resume", str(good)])
+    assert result.exit_code == 2 and "schema version 1" in result.output
+    with h5py.File(ckpt, "a") as f:
+        f.attrs["schema_version"] = 99
+    with pytest.raises(RunError, match="schema version 99 is not readable"):
+        load_checkpoint(ckpt)
+    with h5py.File(good / "run.h5", "a") as f:
+        f.attrs["schema_version"] = 99
+    result = runner.invoke(app, ["runs", "show", str(good)])
+    assert result.exit_code == 2 and "run schema version 99" in result.output
+
+
+class ReadsLiveRun(Progress):
+    """Reads the run folder while training is writing it."""
+
+    def __init__(self, path):
+        self.path, self.seen = path, []
+
+    def episode(self, row):
+        self.seen.append(summarize_run(self.path)["episodes"])
+
+
+def test_live_run_is_readable_while_training_writes(tmp_path):
+    path = tmp_path / "run"
+    cfg = tiny(total=150, every=50)
+    store = RunStore.create(path, cfg, flush_every=0.0)
+    reader = ReadsLiveRun(path)
+    train(cfg, make_env_factory(cfg), run=store, progress=reader)
+    assert len(reader.seen) >= 3 and reader.seen == sorted(reader.seen)
+    result = runner.invoke(app, ["runs", "list", str(tmp_path), "--json"])
+    assert result.exit_code == 0
+    (row,) = json.loads(result.output)
+    assert row["episodes"] == 3 and row["latest_checkpoint"] == "step_00000150.h5"
