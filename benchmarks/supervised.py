@@ -93,6 +93,7 @@ def main() -> None:
     os.replace(tmp, target)
     log = {
         "command": "python " + " ".join(shlex.quote(a) for a in sys.argv),
+        "niceness": os.nice(0),
         "kartrl_version": __version__,
         "git_commit": _git_commit(),
         "python": platform.python_version(),
