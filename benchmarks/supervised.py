@@ -19,6 +19,7 @@ Usage (the models in ``models/`` were made exactly so, one at a time)::
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -100,6 +101,7 @@ def main() -> None:
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
         "config": cfg.to_dict(),
+        "track_file_sha256": _track_hash(args.track),
         "run_dir": str(run_dir),
         "train_wall_s": round(train_s, 1),
         "selected_round": result.selected_round,
@@ -111,6 +113,13 @@ def main() -> None:
     log_path = models / f"supervised-{args.track}.log.json"
     log_path.write_text(json.dumps(log, indent=2, allow_nan=False, default=str) + "\n")
     print(f"wrote {target} and {log_path}")
+
+
+def _track_hash(track: str) -> str:
+    """sha256 of the track's JSON (its colours change the screens the model learned from)."""
+    from kartrl.envs.sim.track import track_path
+
+    return hashlib.sha256(track_path(track).read_bytes()).hexdigest()
 
 
 def _plain(value):
