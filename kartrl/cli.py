@@ -116,6 +116,14 @@ def train(
         str | None,
         typer.Option(help="Continue the run in this folder exactly where it stopped."),
     ] = None,
+    env: Annotated[
+        str | None,
+        typer.Option(help="kart (built-in, default), mk64, carracing or gym:<id>."),
+    ] = None,
+    env_kwargs: Annotated[
+        str | None,
+        typer.Option(help="Extra env arguments: JSON object or key=value,... (e.g. laps=1)."),
+    ] = None,
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
     import time
@@ -123,6 +131,7 @@ def train(
     with user_errors():
         from kartrl.config import apply_overrides, build_config
         from kartrl.runs import RunStore
+        from kartrl.train import make_env_factory
         from kartrl.train.learner import resolve_device
 
         changes = []
@@ -133,7 +142,8 @@ def train(
         if device is not None:
             changes.append(f"train.device={device}")
         if resume is not None:
-            if any(v is not None for v in (track, preset, seed, run_dir)) or overrides:
+            given = (track, preset, seed, run_dir, env, env_kwargs)
+            if any(v is not None for v in given) or overrides:
                 raise fail(
                     "--resume continues a run with its own config: only --steps, "
                     "--checkpoint-every and --device can be given with it"
@@ -146,12 +156,23 @@ def train(
                 store.update_config(cfg)
             folder = resume
         else:
-            track, preset = track or "farm", preset or "cpu"
-            parse_tracks(track)
-            sets = [*(overrides or []), f"env.track={track}", f"train.seed={seed or 0}", *changes]
+            from kartrl.envs.adapters import parse_env_kwargs
+
+            track, preset, env = track or "farm", preset or "cpu", env or "kart"
+            if env == "kart":
+                parse_tracks(track)
+            elif not (env in ("mk64", "carracing") or env.startswith("gym:")):
+                raise fail(f"unknown env {env!r}: choose kart, mk64, carracing or gym:<id>")
+            sets = [*(overrides or []), f"env.track={track}", f"train.seed={seed or 0}",
+                    f"env.kind={env}", *changes]  # fmt: skip
+            if env_kwargs:
+                parse_env_kwargs(env_kwargs)
+                sets.append(f"env.kwargs={env_kwargs}")
             cfg = build_config(preset, sets)
+            make_env_factory(cfg)().close()  # a missing adapter or bad kwargs fail here, not later
             resolve_device(cfg.train.device)  # fail before creating a run folder
-            folder = run_dir or f"runs/{track}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
+            name = track if env == "kart" else env.replace(":", "-").replace("/", "-")
+            folder = run_dir or f"runs/{name}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"
             store = RunStore.create(folder, cfg)
         result = _train_in_terminal(cfg, store, resume=resume is not None, folder=folder)
     how = "stopped by Ctrl-C" if result.stopped else "done"

@@ -62,16 +62,21 @@ class EnvConfig:
     """What the environment factory is asked for.
 
     Attributes:
+        kind: which env: ``kart`` (the built-in simulator), ``mk64``, ``carracing`` or
+            ``gym:<id>`` (see :mod:`kartrl.envs.adapters`).
+        kwargs: extra env arguments as a JSON object or ``key=value,...`` text.
         track: track name (``farm``, ``raceway``, ``mountain`` for the built-in simulator).
         obs_height: observation height in pixels (the network input height H).
         obs_width: observation width in pixels (the network input width W).
         frame_skip: each action is repeated this many frames; one observation is kept.
         action_set: name of the discrete action set (``paper``: the paper's 5 actions).
         max_episode_steps: optional step limit passed to the env (``None``: env default).
-        start_jitter: start each episode up to 1.5 m aside and 0.1 rad askew (seeded), as the
-            race protocol does, so the agent does not learn one start by heart.
+        start_jitter: (``kart`` only) start each episode up to 1.5 m aside and 0.1 rad askew
+            (seeded), as the race protocol does, so the agent does not learn one start by heart.
     """
 
+    kind: str = "kart"
+    kwargs: str = ""
     track: str = "farm"
     obs_height: int = 72
     obs_width: int = 136

@@ -143,9 +143,8 @@ def test_same_seed_same_episode(agent_env):
 
 
 def test_gymnasium_env_checker(agent_env):
-    # The close check re-makes the env from env.spec, which needs every wrapper to record its
-    # arguments (gymnasium.utils.RecordConstructorArgs); FrameSkip and GrayResize do not yet.
-    check_env(agent_env(), skip_render_check=True, skip_close_check=True)
+    # the close check re-makes the env from env.spec: every wrapper records its arguments
+    check_env(agent_env(), skip_render_check=True)
 
 
 def test_colour_observations(agent_env):

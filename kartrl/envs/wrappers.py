@@ -10,14 +10,15 @@ from gymnasium import spaces
 from kartrl.envs.actions import action_set
 
 
-class DiscreteActions(gym.ActionWrapper):
+class DiscreteActions(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
     """Turn a named set of controller vectors into ``Discrete(n)`` (see :mod:`kartrl.envs.actions`).
 
     For envs whose action is a Mario Kart 64 controller vector ``[stick x, stick y, A, B, R]``.
     """
 
     def __init__(self, env: gym.Env, name: str = "paper"):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, name=name)
+        gym.ActionWrapper.__init__(self, env)
         self.action_names, self.vectors = action_set(name)
         self.action_set_name = name
         self.action_space = spaces.Discrete(len(self.vectors))
@@ -26,7 +27,7 @@ class DiscreteActions(gym.ActionWrapper):
         return self.vectors[int(action)]
 
 
-class GrayResize(gym.ObservationWrapper):
+class GrayResize(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """Grey-scale (BT.601, as ``cv2.COLOR_RGB2GRAY``) and resize image observations to ``(H, W)``.
 
     The built-in simulator draws straight at the network's size instead; this wrapper is for
@@ -34,7 +35,8 @@ class GrayResize(gym.ObservationWrapper):
     """
 
     def __init__(self, env: gym.Env, size: tuple[int, int]):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, size=size)
+        gym.ObservationWrapper.__init__(self, env)
         self.size = (int(size[0]), int(size[1]))
         self.observation_space = spaces.Box(0, 255, self.size, np.uint8)
 
@@ -50,7 +52,7 @@ class GrayResize(gym.ObservationWrapper):
         return obs
 
 
-class FrameSkip(gym.Wrapper):
+class FrameSkip(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Repeat each action for ``skip`` frames, sum the rewards and keep the last observation.
 
     The paper's frame skip k = 3 is ``skip = 4`` (one frame kept out of every k + 1). The
@@ -58,7 +60,8 @@ class FrameSkip(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, skip: int):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, skip=skip)
+        gym.Wrapper.__init__(self, env)
         if int(skip) < 1:
             raise ValueError(f"frame skip must be at least 1, got {skip}")
         self.skip = int(skip)

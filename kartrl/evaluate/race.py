@@ -144,7 +144,8 @@ class DRQNAgent:
             cfg = Config.from_dict(
                 {**cfg.to_dict(), "env": {**cfg.to_dict()["env"], "track": track}}
             )
-        return make_env_factory(cfg, start_jitter=True, render_mode=render_mode)()
+        jitter = {"start_jitter": True} if cfg.env.kind == "kart" else {}
+        return make_env_factory(cfg, render_mode=render_mode, **jitter)()
 
     def reset(self, env) -> None:
         self.policy.reset()

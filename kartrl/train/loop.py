@@ -62,20 +62,27 @@ class TrainResult:
     learner: Learner
 
 
-def make_env_factory(cfg: Config, **env_kwargs: Any) -> EnvFactory:
-    """A factory for the built-in kart env from the config's env section."""
+def make_env_factory(cfg: Config, render_mode: str | None = None, **env_kwargs: Any) -> EnvFactory:
+    """A factory for the env of the config's env section (any kind, see
+    :func:`kartrl.envs.adapters.make_agent_env`); ``env_kwargs`` add to ``cfg.env.kwargs``."""
+    from kartrl.envs.adapters import make_agent_env, parse_env_kwargs
+
+    kwargs = parse_env_kwargs(cfg.env.kwargs)  # fail at once on bad text
+    if cfg.env.kind == "kart":
+        kwargs = {"start_jitter": cfg.env.start_jitter, **kwargs}
+    kwargs.update(env_kwargs)
 
     def factory() -> gym.Env:
-        from kartrl.envs import make_env
-
-        env = make_env(
-            cfg.env.track,
+        env = make_agent_env(
+            cfg.env.kind,
+            track=cfg.env.track,
             obs_size=cfg.obs_shape,
             grayscale=True,
             frame_skip=cfg.env.frame_skip,
             action_set=cfg.env.action_set,
             seed=cfg.train.seed,
-            **{"start_jitter": cfg.env.start_jitter, **env_kwargs},
+            render_mode=render_mode,
+            env_kwargs=kwargs,
         )
         if cfg.env.max_episode_steps is not None:
             env = gym.wrappers.TimeLimit(env, cfg.env.max_episode_steps)
