@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import sys
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -296,9 +297,15 @@ def runs_list(
 ):
     """One line per run: steps, episodes, best reward, finish rate, last checkpoint."""
     with user_errors():
+        from kartrl.runs import RunError
         from kartrl.runs.summary import find_runs, summarize_run
 
-        rows = [summarize_run(p) for p in find_runs(folder)]
+        rows, skipped = [], []
+        for path in find_runs(folder):
+            try:
+                rows.append(summarize_run(path))
+            except RunError as exc:  # another kind of run, or a damaged one: say so, go on
+                skipped.append(str(exc))
     if as_json:
         for row in rows:
             row.pop("config")
@@ -311,11 +318,13 @@ def runs_list(
     for r in rows:
         rate = r["finish_rate_recent"]
         table.add_row(
-            r["run"], r["track"], r["preset"], f"{r['steps']:,}/{r['total_steps']:,}",
+            Path(r["run"]).name, r["track"], r["preset"], f"{r['steps']:,}/{r['total_steps']:,}",
             f"{r['episodes']:,}", fmt_time(r["best_reward"]),
             "—" if rate is None else f"{100 * rate:.0f} %", r["latest_checkpoint"] or "—",
         )  # fmt: skip
     console.print(table)
+    for note in skipped:
+        console.print(f"[dim]skipped: {note}[/]", highlight=False)
 
 
 @runs_app.command("show")
