@@ -29,8 +29,8 @@ console = Console()
 err_console = Console(stderr=True)
 
 TRACKS = ("farm", "raceway", "mountain")
-SCRIPTED_AGENTS = ("expert", "straight", "random")
-LEARNED_AGENTS = ("drqn",)
+RACE_AGENTS = ("expert", "drqn", "supervised", "straight", "random")
+TABLE1_AGENTS = {"drqn": "DRQN (kartrl)", "supervised": "Supervised", "expert": "Expert"}
 
 
 def fail(message: str) -> typer.Exit:
@@ -220,11 +220,20 @@ def race(
         str, typer.Option(help="farm, raceway, mountain, all, or a comma list.")
     ] = "farm",
     agent: Annotated[
-        str, typer.Option(help="Who drives: expert, drqn (a checkpoint), straight or random.")
+        str,
+        typer.Option(
+            help="Who drives: expert, drqn, supervised (shipped models unless --checkpoint), "
+            "straight or random."
+        ),
     ] = "expert",
     checkpoint: Annotated[
-        str | None, typer.Option(help="DRQN checkpoint file or run folder (its latest).")
+        str | None,
+        typer.Option(help="A drqn checkpoint file or run folder, or a supervised model file."),
     ] = None,
+    compare: Annotated[
+        bool,
+        typer.Option(help="The paper's Table 1: drqn, supervised and expert side by side."),
+    ] = False,
     episodes: Annotated[int, typer.Option(min=1, help="Races per track (the paper: 10).")] = 10,
     seed: Annotated[int, typer.Option(help="Race i starts from seed + i.")] = 0,
     video: Annotated[
@@ -232,58 +241,113 @@ def race(
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
 ):
-    """Race an agent N times per track: mean race time over finished races and DNFs."""
+    """Race agents N times per track: mean race time over finished races and DNFs."""
     tracks = parse_tracks(track)
     if checkpoint is not None and agent == "expert":
         agent = "drqn"
-    if agent not in SCRIPTED_AGENTS + LEARNED_AGENTS:
-        choices = ", ".join(SCRIPTED_AGENTS + LEARNED_AGENTS)
-        raise fail(f"unknown agent {agent!r}: choose one of {choices}")
-    if agent == "drqn" and checkpoint is None:
-        raise fail("--agent drqn needs --checkpoint PATH (a checkpoint file or a run folder)")
-    from kartrl.evaluate.race import drqn_agent, scripted_agent
+    if agent not in RACE_AGENTS:
+        raise fail(f"unknown agent {agent!r}: choose one of {', '.join(RACE_AGENTS)}")
+    if compare and checkpoint is not None:
+        raise fail("--compare races the shipped models; drop --checkpoint (or race one agent)")
+    agents = list(TABLE1_AGENTS) if compare else [agent]
+    from kartrl.evaluate.race import make_race_agent
     from kartrl.evaluate.race import race as run_races
 
     summaries = []
     with user_errors():
         for i, name in enumerate(tracks):
-            driver = drqn_agent(checkpoint) if agent == "drqn" else scripted_agent(agent)
-            with (
-                console.status(f"racing {agent} on {name}…", spinner="dots")
-                if not as_json
-                else _nullcontext()
-            ):
-                summaries.append(
-                    run_races(
-                        driver, name, episodes=episodes, seed=seed, video=video if i == 0 else None
-                    )
-                )
+            for who in agents:
+                driver = make_race_agent(who, name, checkpoint)
+                status = f"racing {who} on {name}…"
+                with console.status(status, spinner="dots") if not as_json else _nullcontext():
+                    first = i == 0 and who == agents[0]
+                    summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
+                                               video=video if first else None))  # fmt: skip
     if as_json:
         sys.stdout.write(json.dumps([s.to_dict() for s in summaries], indent=2) + "\n")
         return
-    table = Table(title=f"{episodes} race(s) per track · mean race time over finished races")
-    for col, justify in (
-        ("Track", "left"),
-        ("Agent", "left"),
-        ("Mean time (s)", "right"),
-        ("Best (s)", "right"),
-        ("Finished", "right"),
-        ("DNF", "right"),
-    ):
-        table.add_column(col, justify=justify)
-    for s in summaries:
-        times = s.finished_times
-        table.add_row(
-            s.track,
-            s.agent,
-            fmt_time(s.mean_time),
-            fmt_time(min(times) if times else None),
-            f"{len(times)}/{len(s.races)}",
-            str(s.dnf),
-        )
-    console.print(table)
+    if compare:
+        console.print(table1(summaries, tracks, episodes))
+    else:
+        console.print(race_table(summaries, episodes))
     if video:
         console.print(f"video of the first race: {video}")
+
+
+def race_table(summaries, episodes: int) -> Table:
+    """One row per track and agent."""
+    table = Table(title=f"{episodes} race(s) per track · mean race time over finished races")
+    for col in ("Track", "Agent", "Mean time (s)", "Best (s)", "Finished", "DNF"):
+        table.add_column(col, justify="left" if col in ("Track", "Agent") else "right")
+    for s in summaries:
+        times = s.finished_times
+        table.add_row(s.track, s.agent, fmt_time(s.mean_time),
+                      fmt_time(min(times) if times else None),
+                      f"{len(times)}/{len(s.races)}", str(s.dnf))  # fmt: skip
+    return table
+
+
+def table1(summaries, tracks: list[str], episodes: int) -> Table:
+    """Tracks as rows, agents as columns, like the paper's Table 1."""
+    cells = {(s.track, s.agent): s for s in summaries}
+    table = Table(title=f"Race time (s), mean over finished races of {episodes}; DNFs counted")
+    table.add_column("Track")
+    for who in TABLE1_AGENTS:
+        table.add_column(TABLE1_AGENTS[who], justify="right")
+    for t in tracks:
+        row = [t]
+        for who in TABLE1_AGENTS:
+            s = cells[(t, who)]
+            text = fmt_time(s.mean_time)
+            row.append(text + (f", {s.dnf} DNF" if s.dnf else ""))
+        table.add_row(*row)
+    return table
+
+
+@app.command("eval")
+def eval_command(
+    checkpoint: Annotated[
+        str | None, typer.Option(help="Checkpoint file or run folder (its latest checkpoint).")
+    ] = None,
+    track: Annotated[
+        str | None, typer.Option(help="Track to drive (default: the one it trained on).")
+    ] = None,
+    episodes: Annotated[int, typer.Option(min=1, help="Episodes to run.")] = 10,
+    epsilon: Annotated[float, typer.Option(help="Exploration during evaluation (paper: 0).")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Episode i starts from seed + i.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+):
+    """Evaluate a DRQN checkpoint: reward, landmarks, laps, finish rate and race time."""
+    if track is not None:
+        parse_tracks(track)
+    with user_errors():
+        from kartrl.evaluate.evaluation import evaluate
+        from kartrl.shipped import shipped_model
+
+        if checkpoint is None:
+            checkpoint = str(shipped_model("drqn", track or "farm"))
+        result = evaluate(checkpoint, track=track, episodes=episodes, epsilon=epsilon, seed=seed)
+    if as_json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
+        return
+    d = result.to_dict()
+    table = Table(title=f"{Path(result.checkpoint).name} (step {result.step:,}) on {result.track}, "
+                        f"{episodes} episodes at ε = {epsilon:g}")  # fmt: skip
+    table.add_column("", style="bold")
+    table.add_column("mean", justify="right")
+    table.add_column("spread", justify="right")
+    table.add_row("reward", f"{d['reward_mean']:.2f}", f"± {d['reward_std']:.2f}")
+    table.add_row("landmarks", f"{d['landmarks_mean']:.1f}", "")
+    table.add_row("laps", f"{d['laps_mean']:.2f}", "")
+    table.add_row("finished", f"{100 * d['finish_rate']:.0f} %", f"{d['dnf']} DNF")
+    table.add_row(
+        "race time (s)",
+        fmt_time(d["race_time_mean"]),
+        "" if d["race_time_std"] is None else f"± {d['race_time_std']:.2f}",
+    )
+    console.print(table)
+    if result.run:
+        console.print(f"stored in {result.run}/run.h5 (evaluations)")
 
 
 runs_app = typer.Typer(help="List and inspect run folders.", no_args_is_help=True)

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import cv2
+import pytest
 from typer.testing import CliRunner
 
 from kartrl.cli import app
@@ -120,3 +121,47 @@ def test_race_bad_checkpoint_is_one_line(tmp_path):
         assert result.exit_code == 2, result.output
         assert "error:" in result.output and len(result.output.strip().splitlines()) == 1
     assert runner.invoke(app, ["race", "--agent", "drqn"]).exit_code == 2
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A 60-step tiny-preset run with one checkpoint."""
+    run = tmp_path_factory.mktemp("tiny") / "run"
+    assert runner.invoke(app, ["train", "--preset", "tiny", "--steps", "60",
+                               "--run-dir", str(run)]).exit_code == 0  # fmt: skip
+    return run
+
+
+def test_eval_stores_its_result_in_the_run(tiny_run):
+    run = tiny_run
+    result = runner.invoke(app, ["eval", "--checkpoint", str(run), "--episodes", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["episodes"] == 2 and data["step"] == 60 and data["run"] == str(run)
+    assert len(data["races"]) == 2 and 0.0 <= data["finish_rate"] <= 1.0
+    from kartrl.runs import RunStore
+
+    table = RunStore.open(run).read_table("evaluations")
+    assert table["step"].tolist() == [60] and table["episodes"].tolist() == [2]
+    bad = runner.invoke(app, ["eval", "--checkpoint", str(run), "--epsilon", "2"])
+    assert bad.exit_code == 2 and "epsilon" in bad.output
+
+
+def test_race_compare_is_table_1(tmp_path, tiny_run, monkeypatch):
+    import shutil
+
+    import kartrl.shipped
+
+    run = tiny_run
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copy(run / "checkpoints" / "step_00000060.h5", models / "drqn-farm.h5")
+    monkeypatch.setattr(kartrl.shipped, "MODELS_DIRS", (models,))
+    result = runner.invoke(app, ["race", "--compare", "--episodes", "1"])
+    assert result.exit_code == 2 and "no shipped supervised model" in result.output
+    shutil.copy(kartrl.shipped.Path(__file__).parents[1] / "models" / "supervised-farm.h5",
+                models / "supervised-farm.h5")  # fmt: skip
+    result = runner.invoke(app, ["race", "--compare", "--episodes", "1"])
+    assert result.exit_code == 0, result.output
+    assert "DRQN" in result.output and "Supervised" in result.output and "Expert" in result.output
+    assert "1 DNF" in result.output  # the 60-step DRQN does not finish

@@ -50,4 +50,5 @@ def test_summary_excludes_dnf_from_mean_and_counts_it():
         "reward": 1.0,
         "landmarks": 5,
         "steps": 10,
+        "laps": 0,
     }

@@ -21,7 +21,7 @@ class ExpertDriver:
         track: the track being raced (``env.unwrapped.track``).
         params: the kart's handling (``env.unwrapped.params``), for the speed limits.
         lookahead: pure-pursuit look-ahead ``a + b·speed`` metres, as ``(a, b)``.
-        grip_margin: fraction of the kart's grip the expert uses in bends.
+        grip_margin: fraction of the kart's grip the expert uses in bends (0.95).
         max_stick: fraction of the stick's range the expert plans its bend speeds for (0.5 when
             its steering will be rounded to the paper's half-stick left/right).
     """
@@ -31,7 +31,7 @@ class ExpertDriver:
         track: Track,
         params: KartParams | None = None,
         lookahead: tuple[float, float] = (4.0, 0.4),
-        grip_margin: float = 0.85,
+        grip_margin: float = 0.95,
         max_stick: float = 1.0,
     ):
         self.track = track

@@ -42,6 +42,7 @@ class RaceRecord:
     reward: float
     landmarks: int
     steps: int
+    laps: int = 0
 
 
 @dataclass
@@ -128,13 +129,13 @@ class DRQNAgent:
 
     name = "drqn"
 
-    def __init__(self, checkpoint: str, epsilon: float = 0.0, device: str = "cpu"):
+    def __init__(self, checkpoint: str, epsilon: float = 0.0, device: str = "cpu", seed: int = 0):
         from kartrl.runs import load_checkpoint
         from kartrl.train.policy import RecurrentPolicy
 
         self.checkpoint = load_checkpoint(checkpoint, device=device)
         self.config = self.checkpoint.config
-        self.policy = RecurrentPolicy(self.checkpoint.model, epsilon=epsilon, seed=0)
+        self.policy = RecurrentPolicy(self.checkpoint.model, epsilon=epsilon, seed=seed)
 
     def make_env(self, track: str, render_mode: str | None):
         from kartrl.train.loop import make_env_factory
@@ -154,9 +155,20 @@ class DRQNAgent:
         return self.policy.act(obs)
 
 
-def drqn_agent(checkpoint: str) -> DRQNAgent:
-    """A trained DRQN from a checkpoint file or a run folder (its latest checkpoint)."""
-    return DRQNAgent(checkpoint)
+def make_race_agent(name: str, track: str, checkpoint: str | None = None) -> RaceAgent:
+    """The race agent ``name`` for ``track``: ``expert``, ``straight``, ``random``, or a learned
+    ``drqn`` / ``supervised`` model from ``checkpoint`` (default: the shipped one for the track,
+    see :mod:`kartrl.shipped`)."""
+    if name not in ("drqn", "supervised"):
+        return scripted_agent(name)
+    from kartrl.shipped import shipped_model
+
+    path = checkpoint if checkpoint is not None else str(shipped_model(name, track))
+    if name == "drqn":
+        return DRQNAgent(path)
+    from kartrl.baselines.supervised import SupervisedAgent
+
+    return SupervisedAgent(path)
 
 
 def run_race(agent: RaceAgent, env, seed: int, video: VideoWriter | None = None) -> RaceRecord:
@@ -181,6 +193,7 @@ def run_race(agent: RaceAgent, env, seed: int, video: VideoWriter | None = None)
         reward=round(reward, 4),
         landmarks=int(info["landmark"]),
         steps=steps,
+        laps=int(info.get("laps_completed", 0)),
     )
 
 

@@ -5,12 +5,13 @@ See :mod:`kartrl.runs.schema` for the on-disk layout.
 
 from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from kartrl.runs.errors import RunError
-from kartrl.runs.schema import EPISODE_FIELDS, SCHEMA_VERSION, UPDATE_FIELDS
+from kartrl.runs.schema import EPISODE_FIELDS, EVAL_FIELDS, SCHEMA_VERSION, UPDATE_FIELDS
 from kartrl.runs.store import RunStore
 
 __all__ = [
     "Checkpoint",
     "EPISODE_FIELDS",
+    "EVAL_FIELDS",
     "RunError",
     "RunStore",
     "SCHEMA_VERSION",

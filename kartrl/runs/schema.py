@@ -3,7 +3,8 @@
 Run folder layout::
 
     <run>/run.h5                    attrs: kind, schema_version, kartrl_version, config (JSON),
-                                    created; groups episodes/, updates/ of 1-D resizable datasets
+                                    created; groups episodes/, updates/ (and evaluations/ once
+                                    ``kartrl eval`` ran) of 1-D resizable datasets
     <run>/checkpoints/step_XXXXXXXX.h5
     <run>/checkpoints/latest        text: the file name of the newest complete checkpoint
     <run>/snapshots/replay_XXXXXXXX.h5   the replay buffer at that step (see snapshot.py)
@@ -36,6 +37,7 @@ __all__ = [
     "SNAPSHOT_KIND",
     "EPISODE_FIELDS",
     "UPDATE_FIELDS",
+    "EVAL_FIELDS",
 ]
 
 SCHEMA_VERSION = 2
@@ -64,3 +66,20 @@ UPDATE_FIELDS: dict[str, type] = {
     "lr": np.float64,
 }
 """Columns of ``run.h5/updates``."""
+
+EVAL_FIELDS: dict[str, type] = {
+    "step": np.int64,  # env steps of the checkpoint evaluated
+    "episodes": np.int64,  # races run
+    "epsilon": np.float64,  # exploration during the evaluation (0: greedy, as the paper)
+    "seed": np.int64,  # race i started from seed + i
+    "reward_mean": np.float64,
+    "reward_std": np.float64,
+    "landmarks_mean": np.float64,
+    "laps_mean": np.float64,
+    "finish_rate": np.float64,  # fraction of races finished
+    "dnf": np.int64,  # races not finished
+    "race_time_mean": np.float64,  # over finished races (NaN: none finished)
+    "race_time_std": np.float64,
+    "wall_time": np.float64,
+}
+"""Columns of ``run.h5/evaluations`` (``kartrl eval``); absent in files that never had one."""

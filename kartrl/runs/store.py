@@ -27,12 +27,18 @@ import numpy as np
 from kartrl.config import Config
 from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from kartrl.runs.errors import RunError
-from kartrl.runs.schema import EPISODE_FIELDS, RUN_KIND, SCHEMA_VERSION, UPDATE_FIELDS
+from kartrl.runs.schema import (
+    EPISODE_FIELDS,
+    EVAL_FIELDS,
+    RUN_KIND,
+    SCHEMA_VERSION,
+    UPDATE_FIELDS,
+)
 from kartrl.runs.snapshot import load_snapshot, save_snapshot
 
 __all__ = ["RunStore"]
 
-_TABLES = {"episodes": EPISODE_FIELDS, "updates": UPDATE_FIELDS}
+_TABLES = {"episodes": EPISODE_FIELDS, "updates": UPDATE_FIELDS, "evaluations": EVAL_FIELDS}
 _MISSING = {np.int64: -1, np.float64: float("nan"), np.bool_: False}
 
 
@@ -133,6 +139,11 @@ class RunStore:
         """Buffer one update row (fields of :data:`UPDATE_FIELDS`)."""
         self._append("updates", row)
 
+    def append_evaluation(self, row: dict[str, Any]) -> None:
+        """Write one evaluation row (fields of :data:`EVAL_FIELDS`) at once."""
+        self._append("evaluations", row)
+        self.flush()
+
     def _append(self, table: str, row: dict[str, Any]) -> None:
         unknown = set(row) - set(_TABLES[table])
         if unknown:
@@ -151,9 +162,13 @@ class RunStore:
             for table, rows in self._rows.items():
                 if not rows:
                     continue
+                group = f.require_group(table)  # files from before a table existed lack it
                 for name, dtype in _TABLES[table].items():
                     column = np.array([r.get(name, _MISSING[dtype]) for r in rows], dtype=dtype)
-                    ds = f[table][name]
+                    if name not in group:
+                        group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
+                                             chunks=(1024,))  # fmt: skip
+                    ds = group[name]
                     n = ds.shape[0]
                     ds.resize((n + len(column),))
                     ds[n:] = column
@@ -182,6 +197,8 @@ class RunStore:
 
         def cut(f: h5py.File) -> None:
             for table in _TABLES:
+                if table not in f:
+                    continue
                 steps = np.array(f[table]["step"])
                 keep = int(np.searchsorted(steps, step, side="right"))
                 for ds in f[table].values():
@@ -195,6 +212,8 @@ class RunStore:
             raise ValueError(f"unknown table {table!r}: expected one of {sorted(_TABLES)}")
         self.flush()
         with h5py.File(self.path, "r", locking=False) as f:
+            if table not in f:
+                return {name: np.zeros(0, dtype) for name, dtype in _TABLES[table].items()}
             return {name: np.array(ds) for name, ds in f[table].items()}
 
     # --- checkpoints ----------------------------------------------------------------------

@@ -16,14 +16,11 @@ import numpy as np
 
 from kartrl.config import Config
 from kartrl.errors import KartrlError
+from kartrl.shipped import MODELS_DIRS
 
 __all__ = ["DEFAULT_CHECKPOINTS", "DRIVERS", "Drive", "drive", "find_checkpoint", "spread"]
 
-_REPO = Path(__file__).resolve().parents[2]
-DEFAULT_CHECKPOINTS: tuple[Path, ...] = (
-    Path("models/drqn-farm.h5"),
-    _REPO / "models" / "drqn-farm.h5",
-)
+DEFAULT_CHECKPOINTS: tuple[Path, ...] = tuple(d / "drqn-farm.h5" for d in MODELS_DIRS)
 """Where the shipped farm model is looked for when no checkpoint is given (cwd, then repo)."""
 
 DRIVERS = ("policy", "expert")

@@ -30,18 +30,18 @@ class KartParams:
     """Handling constants (SI units)."""
 
     top_speed: float = 22.0  # m/s on the road
-    offroad_top_speed: float = 9.0  # m/s off the road
+    offroad_top_speed: float = 6.0  # m/s off the road (grass, sand)
     accel: float = 9.0  # m/s² from standstill with full gas
     brake: float = 20.0  # m/s² with B while rolling forwards
     reverse_speed: float = 6.0  # m/s, top speed backwards
     reverse_accel: float = 5.0  # m/s²
     coast_drag: float = 1.2  # m/s² with no pedal
-    offroad_drag: float = 12.0  # m/s² while faster than the off-road top speed
+    offroad_drag: float = 30.0  # m/s² while faster than the off-road top speed
     hop_drag: float = 4.0  # m/s² while R is held
     hop_steer: float = 1.35  # steering gain while R is held
     r_min: float = 3.5  # m, tightest radius at walking pace
     grip: float = 20.0  # m/s², lateral grip: radius grows by v²/grip
-    wall_scrape: float = 0.6  # fraction of speed kept sliding along a wall
+    wall_scrape: float = 0.3  # fraction of speed kept sliding along a wall
 
 
 @dataclass
