@@ -125,9 +125,20 @@ def train(
         str | None,
         typer.Option(help="Extra env arguments: JSON object or key=value,... (e.g. laps=1)."),
     ] = None,
+    algo: Annotated[
+        str,
+        typer.Option(help="drqn (the paper's RL agent) or supervised (NeuralKart-style + DAgger)."),
+    ] = "drqn",
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
     import time
+
+    if algo == "supervised":
+        if any(v is not None for v in (steps, device, checkpoint_every, resume, env, env_kwargs)):
+            raise fail("--algo supervised takes --track, --preset, --seed, --run-dir and --set")
+        return _train_supervised(track or "farm", preset or "cpu", seed, run_dir, overrides)
+    if algo != "drqn":
+        raise fail(f"unknown algo {algo!r}: choose drqn or supervised")
 
     with user_errors():
         from kartrl.config import apply_overrides, build_config
@@ -186,6 +197,33 @@ def train(
     console.print(
         f"race it: kartrl race --agent drqn --track {cfg.env.track} --checkpoint {folder}"
     )
+
+
+def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
+    """The supervised baseline: expert data, DAgger rounds, the best round kept."""
+    import threading
+    import time
+
+    parse_tracks(track)
+    with user_errors():
+        from kartrl.baselines.supervised import train_supervised
+        from kartrl.baselines.supervised_config import build_supervised_config
+        from kartrl.console import MessageLog
+
+        sets = [*(overrides or []), f"env.track={track}"]
+        if seed is not None:
+            sets.append(f"train.seed={seed}")
+        cfg = build_supervised_config(preset, sets)
+        folder = run_dir or f"runs/supervised-{track}-{time.strftime('%Y%m%d-%H%M%S')}"
+        stop = threading.Event()
+        log = MessageLog(console, f"kartrl train --algo supervised · {track} · {folder}")
+        result = train_supervised(cfg, folder, progress=log, stop=stop)
+    if result.model_path is None:
+        console.print("no round finished a race: no model kept")
+        return
+    console.print(f"model {result.model_path} (round {result.selected_round})")
+    console.print(f"race it: kartrl race --agent supervised --track {track} "
+                  f"--checkpoint {result.model_path}")  # fmt: skip
 
 
 def _train_in_terminal(cfg, store, resume: bool, folder: str):

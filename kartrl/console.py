@@ -129,3 +129,17 @@ class LivePanel(Progress):
         bar_row.add_row(bar)  # a grid row ends its line; a bare bar would run into the notes
         parts = [grid, bar_row] + [f"[dim]{note}[/]" for note in self.notes]
         return Panel(Group(*parts), title=self.title, title_align="left")
+
+
+class MessageLog(Progress):
+    """One printed line per message (for jobs made of a few long rounds, like DAgger)."""
+
+    def __init__(self, console: Console, title: str):
+        self.console = console
+        self.title = title
+
+    def start(self, total_steps: int) -> None:
+        self.console.rule(self.title)
+
+    def message(self, text: str) -> None:
+        self.console.print(text, highlight=False)

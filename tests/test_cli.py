@@ -165,3 +165,17 @@ def test_race_compare_is_table_1(tmp_path, tiny_run, monkeypatch):
     assert result.exit_code == 0, result.output
     assert "DRQN" in result.output and "Supervised" in result.output and "Expert" in result.output
     assert "1 DNF" in result.output  # the 60-step DRQN does not finish
+
+
+def test_train_supervised_then_race_it(tmp_path):
+    run = tmp_path / "sup"
+    result = runner.invoke(app, ["train", "--algo", "supervised", "--preset", "tiny",
+                                 "--run-dir", str(run)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert (run / "model.h5").is_file() and "round 0" in result.output
+    result = runner.invoke(app, ["race", "--agent", "supervised", "--checkpoint",
+                                 str(run / "model.h5"), "--episodes", "1", "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)[0]["agent"] == "supervised"
+    bad = runner.invoke(app, ["train", "--algo", "supervised", "--steps", "5"])
+    assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1
