@@ -159,6 +159,10 @@ class TrainConfig:
         optim_eps: optimiser epsilon.
         loss: ``squared`` (paper, mean of squared TD errors) or ``huber``.
         double_dqn: pick the bootstrap action with the online net (van Hasselt et al.).
+        n_step: reward steps per TD target, up to the sequence's end (1: the paper's one-step
+            targets; R2D2 uses 5).
+        stall_is_terminal: learn a "stuck" DNF (``info["stalled"]``) as the end of the episode,
+            not as a time limit to bootstrap past (see :class:`kartrl.train.actor.Actor`).
         grad_clip: max global gradient norm (``0`` disables clipping).
         target_update_every: copy Q to Q' every this many ``target_update_unit``.
         target_update_unit: ``episodes`` (paper) or ``updates``.
@@ -182,6 +186,8 @@ class TrainConfig:
     optim_eps: float = 1e-5
     loss: str = "squared"
     double_dqn: bool = False
+    n_step: int = 1
+    stall_is_terminal: bool = True
     grad_clip: float = 10.0
     target_update_every: int = 10
     target_update_unit: str = "episodes"
@@ -239,6 +245,8 @@ class Config:
         if self.env.obs_height < 8 or self.env.obs_width < 8:
             raise ValueError("env.obs_height and env.obs_width must be at least 8 (conv1 is 8x8)")
         t = self.train
+        if t.n_step < 1:
+            raise ValueError(f"train.n_step={t.n_step} must be at least 1")
         if t.batch_size < 1 or t.train_every < 1 or t.target_update_every < 1:
             raise ValueError("train.batch_size, train_every, target_update_every must be >= 1")
 

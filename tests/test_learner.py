@@ -124,3 +124,21 @@ def test_state_dict_round_trip():
 def test_linear_epsilon_schedule():
     eps = LinearSchedule(1.0, 0.1, 100)
     assert eps(0) == 1.0 and abs(eps(50) - 0.55) < 1e-9 and eps(100) == 0.1 and eps(10**6) == 0.1
+
+
+def test_n_step_targets_sum_rewards_up_to_the_sequence_end_or_termination():
+    batch = make_batch()
+    q_target = torch.randn(N, L, A)
+    g = 0.9
+    y = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g, n_step=3)
+    r, v = batch.rewards, q_target.max(dim=-1).values
+    # sequence 0 runs to the end: three rewards then the bootstrap
+    t = B
+    expected = r[0, t] + g * r[0, t + 1] + g**2 * r[0, t + 2] + g**3 * v[0, t + 3]
+    assert torch.isclose(y[0, t], expected)
+    # near the end fewer steps fit: the last loss step is one-step
+    assert torch.isclose(y[0, L - 2], r[0, L - 2] + g * v[0, L - 1])
+    # sequence 1 terminates at step 3: no reward or bootstrap past it
+    assert torch.isclose(y[1, 2], r[1, 2] + g * r[1, 3])
+    one = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g, n_step=1)
+    assert torch.equal(one, sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g))

@@ -56,6 +56,10 @@ class Actor:
         replay: where transitions go (``None``: act only).
         rng: random generator for exploration.
         obs_shape: expected ``(H, W)``.
+        stall_is_terminal: store an episode cut off because the kart got stuck
+            (``info["stalled"]``, the simulator's no-new-landmark DNF) as terminated, so the
+            learner does not bootstrap past it: getting stuck ends the race, it is not a time
+            limit. Time-limit truncations still bootstrap.
     """
 
     def __init__(
@@ -65,6 +69,7 @@ class Actor:
         replay: SequenceReplay | None,
         rng: np.random.Generator,
         obs_shape: tuple[int, int],
+        stall_is_terminal: bool = False,
     ):
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise ValueError(f"need a Discrete action space, got {env.action_space}")
@@ -73,6 +78,7 @@ class Actor:
         self.replay = replay
         self.rng = rng
         self.obs_shape = tuple(obs_shape)
+        self.stall_is_terminal = bool(stall_is_terminal)
         self.n_actions = int(env.action_space.n)
         self.obs: np.ndarray | None = None
         self.state = None
@@ -121,9 +127,11 @@ class Actor:
         reward = float(reward)
         next_frame = as_frame(obs, self.obs_shape)
         if self.replay is not None:
+            stuck = self.stall_is_terminal and truncated and bool(info.get("stalled", False))
             self.replay.add(
-                self.obs, action, reward, terminated, truncated, self.episode_start, hidden
-            )
+                self.obs, action, reward, terminated or stuck, truncated and not stuck,
+                self.episode_start, hidden,
+            )  # fmt: skip
         self._ep_reward += reward
         self._ep_length += 1
         self.episode_start = False

@@ -50,8 +50,15 @@ def sequence_targets(
     batch: SequenceBatch,
     gamma: float,
     double_dqn: bool = False,
+    n_step: int = 1,
 ) -> torch.Tensor:
     """TD targets ``y`` of shape ``(N, L)``; column ``L-1`` is zero (it has no successor).
+
+    With ``n_step > 1`` the target of step ``t`` sums the rewards of up to ``n_step`` steps
+    ``t .. t+n-1`` that lie inside the sequence and the episode, then bootstraps from the frame
+    after the last of them: ``y_t = sum_k gamma^k r_{t+k} + gamma^m max_a Q'(s_{t+m}, a)``
+    (``m`` the steps used; no bootstrap after a termination). Near the sequence's end fewer
+    steps fit, so the last loss step is always a one-step target, as in the paper.
 
     Args:
         q_online: ``(N, L, A)`` online Q values (only used for double DQN; detached).
@@ -59,6 +66,7 @@ def sequence_targets(
         batch: the sequences.
         gamma: discount.
         double_dqn: choose the bootstrap action with the online network.
+        n_step: most reward steps per target (1: the paper's one-step Q-learning).
     """
     with torch.no_grad():
         nxt = q_target[:, 1:]
@@ -66,8 +74,23 @@ def sequence_targets(
             best = q_online[:, 1:].detach().argmax(dim=-1, keepdim=True)
             boot = nxt.gather(-1, best).squeeze(-1)
         else:
-            boot = nxt.max(dim=-1).values
-        y = batch.rewards[:, :-1] + gamma * (1.0 - batch.terminated[:, :-1]) * boot
+            boot = nxt.max(dim=-1).values  # boot[:, j]: value of the frame after step j
+        rewards, done = batch.rewards[:, :-1], batch.terminated[:, :-1]
+        valid = batch.loss_mask[:, :-1]  # step j is a real transition inside the episode
+        steps = rewards.shape[1]
+        y = torch.zeros_like(rewards)
+        for t in range(steps):
+            acc = rewards[:, t].clone()
+            disc = torch.full_like(acc, gamma)
+            alive = 1.0 - done[:, t]
+            target = acc + disc * alive * boot[:, t]
+            for j in range(t + 1, min(t + n_step, steps)):
+                extend = alive * valid[:, j]
+                acc = acc + extend * disc * rewards[:, j]
+                disc = torch.where(extend > 0, disc * gamma, disc)
+                alive = extend * (1.0 - done[:, j])
+                target = torch.where(extend > 0, acc + disc * alive * boot[:, j], target)
+            y[:, t] = target
         return F.pad(y, (0, 1))
 
 
@@ -170,7 +193,7 @@ class Learner:
         batch = batch.to(self.device)
         self.online.train()
         q, q_target = self.q_values(batch)
-        targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn)
+        targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn, t.n_step)
         loss, delta = sequence_loss(q, targets, batch, t.loss)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -144,7 +144,7 @@ def train(
     n_actions = int(env.action_space.n)
     learner = Learner(cfg, n_actions)
     replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.online.hidden)
-    actor = Actor(env, learner.online, replay, rng, cfg.obs_shape)
+    actor = Actor(env, learner.online, replay, rng, cfg.obs_shape, t.stall_is_terminal)
     epsilon_at = epsilon_schedule(t)
     beta_at = beta_schedule(cfg.replay, t.total_steps)
 

@@ -79,7 +79,8 @@ class KartEnv(gym.Env):
 
     ``info`` holds ``lap`` (the lap being driven), ``laps``, ``laps_completed``, ``landmark``
     (landmarks reached), ``landmarks_total``, ``progress`` (0–1 over the race), ``race_time``
-    (game seconds), ``finished``, ``dnf``, ``off_road``, ``wall_hit`` and ``pose`` =
+    (game seconds), ``finished``, ``dnf``, ``stalled`` (the DNF came from the no-landmark rule),
+    ``off_road``, ``wall_hit`` and ``pose`` =
     ``(x, y, heading, speed)``, the true pose, for analysis and the expert driver only.
 
     ## Arguments
@@ -285,6 +286,7 @@ class KartEnv(gym.Env):
             "race_time": self._frames * DT,
             "finished": self._finished,
             "dnf": self._dnf,
+            "stalled": self._dnf and self._since_landmark >= self.stall_frames,
             "off_road": self._surface == SURFACE_OFFROAD,
             "wall_hit": k.wall_hit,
             "pose": np.array([k.x, k.y, k.heading, k.speed]),
