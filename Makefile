@@ -28,11 +28,18 @@ format: install
 	$(BIN)/ruff check --fix kartrl tests benchmarks
 	$(BIN)/ruff format kartrl tests benchmarks
 
+DEMO_RUN ?= runs/demo
+
 demo: install
 	$(BIN)/kartrl race --agent expert --track all --episodes 3
+	rm -rf $(DEMO_RUN)
+	$(BIN)/kartrl train --track farm --preset cpu --steps 4000 --run-dir $(DEMO_RUN)
+	$(BIN)/kartrl race --agent drqn --checkpoint $(DEMO_RUN) --track farm --episodes 1
 
 bench: install
 	$(BIN)/python benchmarks/env_throughput.py
+	$(BIN)/python benchmarks/learner_throughput.py
+	$(BIN)/python benchmarks/replay_snapshot.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
