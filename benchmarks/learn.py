@@ -1,0 +1,78 @@
+"""Does the DRQN learn to drive? Train from scratch, then race it with the paper's protocol.
+
+Trains the ``cpu`` preset (or any preset, with ``--set`` overrides) on one track with kartrl's
+own training loop, and prints at the end: the episode and wall time of the first finished race,
+and the 10-race result (mean race time over finished races, DNFs) of the final checkpoint.
+
+    python benchmarks/learn.py --track farm [--steps 400000] [--set train.n_step=3 ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from kartrl.config import build_config
+from kartrl.evaluate.race import DRQNAgent, race
+from kartrl.progress import Progress
+from kartrl.runs import RunStore
+from kartrl.train import make_env_factory, train
+
+
+class FirstFinish(Progress):
+    """Remembers when the first race was finished."""
+
+    def __init__(self) -> None:
+        self.started = time.monotonic()
+        self.episodes = 0
+        self.first: dict | None = None
+
+    def episode(self, row: dict) -> None:
+        self.episodes += 1
+        if row["finished"] and self.first is None:
+            self.first = {"episode": self.episodes, "step": int(row["step"]),
+                          "wall_s": round(time.monotonic() - self.started, 1),
+                          "race_time": round(float(row["race_time"]), 2)}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--track", default="farm")
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--env-kwargs", default="")
+    parser.add_argument("--run-dir", default=None)
+    parser.add_argument("--races", type=int, default=10)
+    args = parser.parse_args()
+    sets = [f"env.track={args.track}", *args.overrides]
+    if args.steps:
+        sets.append(f"train.total_steps={args.steps}")
+    if args.env_kwargs:
+        sets.append(f"env.kwargs={args.env_kwargs}")
+    cfg = build_config(args.preset, sets)
+    run_dir = args.run_dir or f"runs/learn-{args.track}-{time.strftime('%Y%m%d-%H%M%S')}"
+    progress = FirstFinish()
+    result = train(cfg, make_env_factory(cfg), progress=progress, run=RunStore.create(run_dir, cfg))
+    wall = time.monotonic() - progress.started
+    summary = race(DRQNAgent(run_dir), args.track, episodes=args.races)
+    report = {
+        "run": run_dir,
+        "track": args.track,
+        "preset": args.preset,
+        "overrides": sets,
+        "steps": result.steps,
+        "episodes": result.episodes,
+        "train_wall_s": round(wall, 1),
+        "first_finished_race": progress.first,
+        "races": args.races,
+        "finished": len(summary.finished_times),
+        "mean_race_time": summary.mean_time,
+        "dnf": summary.dnf,
+    }
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
