@@ -262,22 +262,32 @@ class Config:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Config:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`ValueError`."""
-        kwargs: dict[str, Any] = {}
-        for key, value in data.items():
-            if key == "preset":
-                kwargs[key] = str(value)
-                continue
-            if key not in _SECTIONS:
-                raise ValueError(f"unknown config section {key!r}")
-            section_cls = type(getattr(cls(), key))
-            hints = typing.get_type_hints(section_cls)
-            fields = {}
-            for name, raw in value.items():
-                if name not in hints:
-                    raise ValueError(f"unknown config field {key}.{name}")
-                fields[name] = _coerce(raw, hints[name], f"{key}.{name}")
-            kwargs[key] = section_cls(**fields)
-        return cls(**kwargs)
+        return sections_from_dict(cls, data, _SECTIONS, "config")
+
+
+def sections_from_dict(cls: type, data: dict[str, Any], sections: tuple[str, ...], what: str):
+    """Build a sectioned config dataclass ``cls`` from its ``to_dict()`` form.
+
+    ``preset`` is copied; every other key must be one of ``sections`` and each of its fields a
+    declared field, converted to the declared type. Unknown names raise :class:`ValueError`
+    naming ``what`` (``"config"``, ``"supervised config"``).
+    """
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "preset":
+            kwargs[key] = str(value)
+            continue
+        if key not in sections:
+            raise ValueError(f"unknown {what} section {key!r}")
+        section_cls = type(getattr(cls(), key))
+        hints = typing.get_type_hints(section_cls)
+        fields = {}
+        for name, raw in value.items():
+            if name not in hints:
+                raise ValueError(f"unknown {what} field {key}.{name}")
+            fields[name] = _coerce(raw, hints[name], f"{key}.{name}")
+        kwargs[key] = section_cls(**fields)
+    return cls(**kwargs)
 
 
 def _paper() -> Config:

@@ -10,9 +10,27 @@ Call order: ``start`` once, then any number of ``episode`` / ``update`` / ``stat
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
-__all__ = ["Progress", "RecordingProgress"]
+__all__ = ["Progress", "RecordingProgress", "StopFlag", "should_stop"]
+
+
+class _StopEvent(Protocol):
+    def is_set(self) -> bool: ...
+
+
+StopFlag = _StopEvent | Callable[[], bool] | None
+"""How a caller asks a long job to stop: a ``threading.Event``, a callable, or ``None``."""
+
+
+def should_stop(stop: StopFlag) -> bool:
+    """Whether ``stop`` asks to stop now."""
+    if stop is None:
+        return False
+    if hasattr(stop, "is_set"):
+        return bool(stop.is_set())
+    return bool(stop())
 
 
 class Progress:

@@ -57,7 +57,7 @@ from kartrl.baselines.supervised_io import (
     save_model,
 )
 from kartrl.errors import KartrlError
-from kartrl.progress import Progress
+from kartrl.progress import Progress, StopFlag, should_stop
 
 __all__ = [
     "EpisodeStats",
@@ -71,16 +71,6 @@ __all__ = [
     "make_supervised_env",
     "train_supervised",
 ]
-
-StopFlag = Any  # threading.Event, a zero-argument callable returning True to stop, or None
-
-
-def _should_stop(stop: StopFlag) -> bool:
-    if stop is None:
-        return False
-    if hasattr(stop, "is_set"):
-        return bool(stop.is_set())
-    return bool(stop())
 
 
 def drive_action(stick: float) -> np.ndarray:
@@ -214,7 +204,7 @@ def _collect_round(
     parts, stats = [], []
     try:
         for ep in range(episodes):
-            if _should_stop(stop):
+            if should_stop(stop):
                 break
             seed = cfg.data.seed + 1000 * round_index + ep
             arrays, st = collect(
@@ -327,7 +317,7 @@ def fit(
         order = rng.permutation(train_idx)
         total, seen = 0.0, 0
         for i in range(0, len(order), batch):
-            if _should_stop(stop):
+            if should_stop(stop):
                 return train_loss, float("nan")
             idx = np.sort(order[i : i + batch])
             if len(idx) < 2:  # batch norm needs two samples
@@ -520,7 +510,7 @@ def train_supervised(
                 on_episode=on_episode,
                 stop=stop,
             )
-            if _should_stop(stop):
+            if should_stop(stop):
                 result.stopped = True
                 break
             new.save(run.data_path(round_index))
@@ -534,7 +524,7 @@ def train_supervised(
             train_loss, val_loss = fit(
                 net, data, epochs, optimizer, cfg, rng, on_epoch=on_epoch, stop=stop
             )
-            if _should_stop(stop):
+            if should_stop(stop):
                 result.stopped = True
                 break
 

@@ -25,7 +25,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from kartrl.config import _coerce, _parse  # the value converters of the DRQN config
+from kartrl.config import _parse, sections_from_dict  # the DRQN config's converters
 
 __all__ = [
     "SupervisedConfig",
@@ -224,22 +224,7 @@ class SupervisedConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SupervisedConfig:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`ValueError`."""
-        kwargs: dict[str, Any] = {}
-        for key, value in data.items():
-            if key == "preset":
-                kwargs[key] = str(value)
-                continue
-            if key not in _SECTIONS:
-                raise ValueError(f"unknown supervised config section {key!r}")
-            section_cls = type(getattr(cls(), key))
-            hints = typing.get_type_hints(section_cls)
-            fields = {}
-            for name, raw in value.items():
-                if name not in hints:
-                    raise ValueError(f"unknown supervised config field {key}.{name}")
-                fields[name] = _coerce(raw, hints[name], f"{key}.{name}")
-            kwargs[key] = section_cls(**fields)
-        return cls(**kwargs)
+        return sections_from_dict(cls, data, _SECTIONS, "supervised config")
 
 
 def _cpu() -> SupervisedConfig:

@@ -24,14 +24,14 @@ Model file (``kind = "kartrl.supervised_model"``)::
             complete (written last)
     model/<state_dict key>  tensors
 
-Every file is written to a temporary name in the same folder and renamed (``os.replace``), so a
+Every file is written to a temporary name in the same folder and renamed (``os.replace``, see
+:mod:`kartrl.runs.atomic`), so a
 cut-off write never leaves a half file under the real name. Nothing is pickled.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -44,6 +44,7 @@ import torch
 
 from kartrl.baselines.steering import SteeringNet
 from kartrl.baselines.supervised_config import SupervisedConfig
+from kartrl.runs.atomic import atomic_h5, rewrite_h5
 from kartrl.runs.errors import RunError
 
 __all__ = [
@@ -82,13 +83,6 @@ ROUND_FIELDS: dict[str, type] = {
 """Columns of ``run.h5/rounds``."""
 
 _MISSING = {np.int64: -1, np.float64: float("nan")}
-
-
-def _atomic_h5(path: Path):
-    """``(tmp, finish)``: write an HDF5 file at ``tmp``, then ``finish()`` renames it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    return tmp, lambda: os.replace(tmp, path)
 
 
 def _check_kind(f: h5py.File, path: Path, kind: str, what: str) -> None:
@@ -138,18 +132,13 @@ class SteeringData:
     def save(self, path: str | Path) -> Path:
         """Write the samples to ``path`` atomically."""
         path = Path(path)
-        tmp, finish = _atomic_h5(path)
-        try:
-            with h5py.File(tmp, "w") as f:
-                f.attrs["kind"] = DATA_KIND
-                f.attrs["schema_version"] = SCHEMA_VERSION
-                chunks = (min(max(len(self), 1), 64), *self.frames.shape[1:])
-                f.create_dataset("frames", data=self.frames, compression="gzip", chunks=chunks)
-                for name in ("labels", "driven", "episode", "round", "val"):
-                    f.create_dataset(name, data=getattr(self, name))
-            finish()
-        finally:
-            tmp.unlink(missing_ok=True)
+        with atomic_h5(path) as f:
+            f.attrs["kind"] = DATA_KIND
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            chunks = (min(max(len(self), 1), 64), *self.frames.shape[1:])
+            f.create_dataset("frames", data=self.frames, compression="gzip", chunks=chunks)
+            for name in ("labels", "driven", "episode", "round", "val"):
+                f.create_dataset(name, data=getattr(self, name))
         return path
 
     @classmethod
@@ -193,8 +182,7 @@ class SupervisedRun:
         run = cls(root)
         if run.path.exists():
             raise RunError(f"{run.path} already exists; choose another run folder")
-        tmp, finish = _atomic_h5(run.path)
-        with h5py.File(tmp, "w") as f:
+        with atomic_h5(run.path) as f:
             f.attrs["kind"] = RUN_KIND
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["kartrl_version"] = __version__
@@ -203,7 +191,6 @@ class SupervisedRun:
             group = f.create_group("rounds")
             for name, dtype in ROUND_FIELDS.items():
                 group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype)
-        finish()
         return run
 
     def config(self) -> SupervisedConfig:
@@ -230,16 +217,19 @@ class SupervisedRun:
         unknown = set(row) - set(ROUND_FIELDS)
         if unknown:
             raise ValueError(f"unknown round fields {sorted(unknown)}")
-        with h5py.File(self.path, "a") as f:
+
+        def append(f: h5py.File) -> None:
             for name, dtype in ROUND_FIELDS.items():
                 ds = f["rounds"][name]
                 n = ds.shape[0]
                 ds.resize((n + 1,))
                 ds[n] = np.asarray(row.get(name, _MISSING[dtype]), dtype=dtype)
 
+        rewrite_h5(self.path, append)
+
     def read_rounds(self) -> dict[str, np.ndarray]:
         """The rounds table, column by column."""
-        with h5py.File(self.path, "r") as f:
+        with h5py.File(self.path, "r", locking=False) as f:
             return {name: np.array(ds) for name, ds in f["rounds"].items()}
 
 
@@ -268,23 +258,17 @@ def save_model(
     from kartrl import __version__
 
     path = Path(path)
-    tmp, finish = _atomic_h5(path)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["kind"] = MODEL_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["kartrl_version"] = __version__
-            f.attrs["config"] = json.dumps(config.to_dict())
-            f.attrs["round"] = int(round_index)
-            f.attrs["samples"] = int(samples)
-            f.attrs["metrics"] = json.dumps(dict(metrics or {}))
-            group = f.create_group("model")
-            for key, value in net.state_dict().items():
-                group.create_dataset(key, data=value.detach().cpu().numpy())
-            f.attrs["complete"] = True
-        finish()
-    finally:
-        tmp.unlink(missing_ok=True)
+    with atomic_h5(path) as f:
+        f.attrs["kind"] = MODEL_KIND
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["kartrl_version"] = __version__
+        f.attrs["config"] = json.dumps(config.to_dict())
+        f.attrs["round"] = int(round_index)
+        f.attrs["samples"] = int(samples)
+        f.attrs["metrics"] = json.dumps(dict(metrics or {}))
+        group = f.create_group("model")
+        for key, value in net.state_dict().items():
+            group.create_dataset(key, data=value.detach().cpu().numpy())
     return path
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +13,7 @@ import numpy as np
 import torch
 
 from kartrl.config import Config
+from kartrl.runs.atomic import atomic_h5
 from kartrl.runs.errors import RunError
 from kartrl.runs.schema import CHECKPOINT_KIND, SCHEMA_VERSION
 
@@ -124,44 +124,34 @@ def save_checkpoint(
     from kartrl import __version__
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["kind"] = CHECKPOINT_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["kartrl_version"] = __version__
-            f.attrs["config"] = json.dumps(config.to_dict())
-            f.attrs["n_actions"] = int(n_actions)
-            f.attrs["step"] = int(step)
-            f.attrs["counters"] = json.dumps(counters)
-            f.attrs["epsilon"] = float(epsilon)
-            f.attrs["rng_numpy"] = json.dumps(numpy_rng or {})
-            _write_tensors(f.create_group("model"), model_state)
-            _write_tensors(f.create_group("target"), target_state)
-            if optimizer_state is not None:
-                _write_optimizer(f.create_group("optimizer"), optimizer_state)
-            rng = f.create_group("rng")
-            if torch_rng is not None:
-                rng.create_dataset("torch", data=torch_rng.cpu().numpy())
-            g = f.create_group("extra")
-            for key, value in (extra or {}).items():
-                g.create_dataset(key, data=np.asarray(value))
-            if actor is not None:
-                arrays = {k: v for k, v in actor.items() if isinstance(v, np.ndarray)}
-                g = f.create_group("actor")
-                for key, value in arrays.items():
-                    g.create_dataset(key, data=value)
-                f.attrs["actor"] = json.dumps({k: v for k, v in actor.items() if k not in arrays})
-            if replay_snapshot is not None:
-                f.attrs["replay_snapshot"] = str(replay_snapshot)
-            f.attrs["complete"] = True
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_h5(path) as f:
+        f.attrs["kind"] = CHECKPOINT_KIND
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["kartrl_version"] = __version__
+        f.attrs["config"] = json.dumps(config.to_dict())
+        f.attrs["n_actions"] = int(n_actions)
+        f.attrs["step"] = int(step)
+        f.attrs["counters"] = json.dumps(counters)
+        f.attrs["epsilon"] = float(epsilon)
+        f.attrs["rng_numpy"] = json.dumps(numpy_rng or {})
+        _write_tensors(f.create_group("model"), model_state)
+        _write_tensors(f.create_group("target"), target_state)
+        if optimizer_state is not None:
+            _write_optimizer(f.create_group("optimizer"), optimizer_state)
+        rng = f.create_group("rng")
+        if torch_rng is not None:
+            rng.create_dataset("torch", data=torch_rng.cpu().numpy())
+        g = f.create_group("extra")
+        for key, value in (extra or {}).items():
+            g.create_dataset(key, data=np.asarray(value))
+        if actor is not None:
+            arrays = {k: v for k, v in actor.items() if isinstance(v, np.ndarray)}
+            g = f.create_group("actor")
+            for key, value in arrays.items():
+                g.create_dataset(key, data=value)
+            f.attrs["actor"] = json.dumps({k: v for k, v in actor.items() if k not in arrays})
+        if replay_snapshot is not None:
+            f.attrs["replay_snapshot"] = str(replay_snapshot)
     return path
 
 

@@ -10,13 +10,13 @@ name and renamed when complete, so a cut-off write never replaces a good snapsho
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from kartrl.runs.atomic import atomic_h5
 from kartrl.runs.errors import RunError
 from kartrl.runs.schema import SCHEMA_VERSION, SNAPSHOT_KIND
 
@@ -30,37 +30,22 @@ def save_snapshot(path: str | Path, state: dict[str, Any], step: int) -> Path:
     from kartrl import __version__
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
     scalars = {}
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["kind"] = SNAPSHOT_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["kartrl_version"] = __version__
-            f.attrs["step"] = int(step)
-            for key, value in state.items():
-                if isinstance(value, np.ndarray) and value.ndim > 0:
-                    chunks = None
-                    if value.ndim >= 3 and value.size > 0:  # frames: whole frames per chunk
-                        chunks = (min(FRAME_CHUNK, value.shape[0]), *value.shape[1:])
-                    f.create_dataset(
-                        key,
-                        data=value,
-                        chunks=chunks,
-                        compression="lzf" if value.size > 1024 else None,
-                    )
-                else:
-                    scalars[key] = value.item() if isinstance(value, np.generic | np.ndarray) \
-                        else value  # fmt: skip
-            f.attrs["scalars"] = json.dumps(scalars)
-            f.attrs["complete"] = True
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_h5(path) as f:
+        f.attrs["kind"] = SNAPSHOT_KIND
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["kartrl_version"] = __version__
+        f.attrs["step"] = int(step)
+        for key, value in state.items():
+            if isinstance(value, np.ndarray) and value.ndim > 0:
+                chunks = None
+                if value.ndim >= 3 and value.size > 0:  # frames: whole frames per chunk
+                    chunks = (min(FRAME_CHUNK, value.shape[0]), *value.shape[1:])
+                compression = "lzf" if value.size > 1024 else None
+                f.create_dataset(key, data=value, chunks=chunks, compression=compression)
+            else:
+                scalars[key] = value.item() if isinstance(value, np.generic | np.ndarray) else value
+        f.attrs["scalars"] = json.dumps(scalars)
     return path
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ import h5py
 import numpy as np
 
 from kartrl.config import Config
+from kartrl.runs.atomic import atomic_h5, rewrite_h5
 from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.schema import (
@@ -72,9 +72,7 @@ class RunStore:
         store = cls(root, flush_every)
         if store.path.exists():
             raise RunError(f"{store.path} already exists; open it or choose another folder")
-        store.root.mkdir(parents=True, exist_ok=True)
-        tmp = store.path.with_name(cls.FILE + ".tmp")
-        with h5py.File(tmp, "w") as f:
+        with atomic_h5(store.path) as f:
             f.attrs["kind"] = RUN_KIND
             f.attrs["schema_version"] = SCHEMA_VERSION
             f.attrs["kartrl_version"] = __version__
@@ -85,7 +83,6 @@ class RunStore:
                 for name, dtype in columns.items():
                     group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
                                          chunks=(1024,))  # fmt: skip
-        os.replace(tmp, store.path)
         store._config = config
         return store
 
@@ -178,18 +175,8 @@ class RunStore:
             rows.clear()
 
     def _rewrite(self, edit) -> None:
-        """Apply ``edit(h5py.File)`` to a copy of ``run.h5``, then rename the copy over it."""
-        tmp = self.path.with_name(self.FILE + ".tmp")
-        shutil.copyfile(self.path, tmp)
-        try:
-            with h5py.File(tmp, "a") as f:
-                edit(f)
-                f.flush()
-                os.fsync(f.id.get_vfd_handle())
-            os.replace(tmp, self.path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        """Apply ``edit(h5py.File)`` to ``run.h5`` through a renamed copy (never in place)."""
+        rewrite_h5(self.path, edit)
 
     def truncate_after(self, step: int) -> None:
         """Drop table rows newer than ``step`` (written after the checkpoint a resume uses)."""

@@ -24,14 +24,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from kartrl.config import Config
-from kartrl.progress import Progress
+from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.replay import SequenceReplay
 from kartrl.runs import RunStore
 from kartrl.train.actor import Actor
@@ -41,13 +41,6 @@ from kartrl.train.schedules import beta_schedule, epsilon_schedule
 __all__ = ["TrainResult", "train", "make_env_factory", "seed_everything"]
 
 EnvFactory = Callable[[], gym.Env]
-
-
-class _StopEvent(Protocol):
-    def is_set(self) -> bool: ...
-
-
-StopFlag = _StopEvent | Callable[[], bool] | None
 
 
 @dataclass
@@ -95,14 +88,6 @@ def seed_everything(seed: int) -> np.random.Generator:
     """Seed torch and return the numpy generator the loop uses for sampling and exploration."""
     torch.manual_seed(seed)
     return np.random.default_rng(seed)
-
-
-def _should_stop(stop: StopFlag) -> bool:
-    if stop is None:
-        return False
-    if hasattr(stop, "is_set"):
-        return bool(stop.is_set())
-    return bool(stop())
 
 
 def train(
@@ -235,7 +220,7 @@ def train(
                 last_status, status_step, status_updates = now, step + 1, learner.updates
 
             steps_done = step + 1
-            if _should_stop(stop):
+            if should_stop(stop):
                 stopped = True
                 progress.message(f"stop requested at step {step + 1}; saving")
                 break

@@ -1,0 +1,58 @@
+"""All-or-nothing HDF5 writes: the one way kartrl writes a file that must never be half there."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import h5py
+
+__all__ = ["atomic_h5", "rewrite_h5"]
+
+
+@contextmanager
+def atomic_h5(path: str | Path) -> Iterator[h5py.File]:
+    """Write the HDF5 file ``path`` so that it is either complete or not there at all.
+
+    Yields a new file opened at ``<path>.tmp``. When the block ends without an error the file
+    gets ``attrs["complete"] = True``, is flushed and synced to disk, and is renamed over
+    ``path``; on an error the temporary file is removed. A process killed inside the block
+    leaves only the ``.tmp`` file, which readers never open.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            yield f
+            f.attrs["complete"] = True
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
+    """Change an existing HDF5 file without ever editing it in place.
+
+    ``edit(f)`` is applied to a copy at ``<path>.tmp``, which is synced and renamed over
+    ``path``: a crash leaves the previous complete file, and readers that have ``path`` open
+    keep reading a consistent (older) file.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    shutil.copyfile(path, tmp)
+    try:
+        with h5py.File(tmp, "a") as f:
+            edit(f)
+            f.flush()
+            os.fsync(f.id.get_vfd_handle())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
