@@ -522,6 +522,35 @@ def visualize(
     )
 
 
+@runs_app.command("export")
+def runs_export(
+    run: Annotated[str, typer.Argument(help="A run folder.")],
+    out: Annotated[str, typer.Option(help="Model file to write, e.g. models/drqn-farm.h5.")],
+    checkpoint: Annotated[
+        str | None, typer.Option(help="Which checkpoint file (default: the run's latest).")
+    ] = None,
+    races: Annotated[
+        int, typer.Option(min=0, help="Race it this many times and keep the result in the log.")
+    ] = 10,
+):
+    """Ship a run's model: checkpoint, run tables and a JSON log (with a race result)."""
+    with user_errors():
+        from kartrl.evaluate.evaluation import evaluate
+        from kartrl.runs.summary import export_model
+
+        evaluation = None
+        if races:
+            source = checkpoint or run
+            evaluation = evaluate(source, episodes=races, store=False).to_dict()
+        paths = export_model(run, out, checkpoint=checkpoint, evaluation=evaluation)
+    for kind, path in paths.items():
+        console.print(f"{kind:>5}: {path}")
+    if evaluation:
+        done, total = evaluation["episodes"] - evaluation["dnf"], evaluation["episodes"]
+        mean = fmt_time(evaluation["race_time_mean"])
+        console.print(f"races: {done}/{total} finished, mean time {mean} s")
+
+
 @contextmanager
 def _nullcontext():
     yield

@@ -179,3 +179,15 @@ def test_train_supervised_then_race_it(tmp_path):
     assert json.loads(result.output)[0]["agent"] == "supervised"
     bad = runner.invoke(app, ["train", "--algo", "supervised", "--steps", "5"])
     assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1
+
+
+def test_runs_export_ships_a_model_that_races(tiny_run, tmp_path):
+    out = tmp_path / "models" / "drqn-farm.h5"
+    result = runner.invoke(app, ["runs", "export", str(tiny_run), "--out", str(out),
+                                 "--races", "1"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    log = json.loads((tmp_path / "models" / "drqn-farm.log.json").read_text())
+    assert log["step"] == 60 and log["evaluation"]["episodes"] == 1
+    assert (tmp_path / "models" / "drqn-farm.run.h5").is_file()
+    result = runner.invoke(app, ["race", "--checkpoint", str(out), "--episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output

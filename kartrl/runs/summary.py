@@ -67,3 +67,41 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "replay_snapshot": snapshots[-1].name if snapshots else None,
         "config": cfg.to_dict(),
     }
+
+
+def export_model(
+    run: str | Path,
+    out: str | Path,
+    checkpoint: str | Path | None = None,
+    evaluation: dict[str, Any] | None = None,
+) -> dict[str, Path]:
+    """Ship a run's model: the checkpoint, the run's tables and a JSON log beside it.
+
+    Writes ``out`` (a copy of the checkpoint: the run's latest unless given), ``<out stem>.run.h5``
+    (a copy of ``run.h5``: config, episodes, updates, evaluations) and ``<out stem>.log.json``
+    (the run summary, which checkpoint it is, and ``evaluation`` when given). Copies go through
+    temporary files, so a cut-off export never leaves a half model.
+    """
+    import json
+    import shutil
+
+    from kartrl.runs.checkpoint import load_checkpoint, resolve_checkpoint
+
+    run = Path(run)
+    info = summarize_run(run)
+    source = resolve_checkpoint(checkpoint if checkpoint is not None else run)
+    ckpt = load_checkpoint(source)  # refuses damaged or foreign files before anything is written
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stem = out.with_suffix("")
+    paths = {"model": out, "run": Path(f"{stem}.run.h5"), "log": Path(f"{stem}.log.json")}
+    log = {"source_run": str(run), "checkpoint": source.name, "step": ckpt.step, **info,
+           "evaluation": evaluation}  # fmt: skip
+    for target, copy_from in ((paths["model"], source), (paths["run"], run / RunStore.FILE)):
+        tmp = target.with_name(target.name + ".tmp")
+        shutil.copyfile(copy_from, tmp)
+        tmp.replace(target)
+    tmp = paths["log"].with_name(paths["log"].name + ".tmp")
+    tmp.write_text(json.dumps(log, indent=2) + "\n")
+    tmp.replace(paths["log"])
+    return paths
