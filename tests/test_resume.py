@@ -208,3 +208,24 @@ def test_live_run_is_readable_while_training_writes(tmp_path):
     assert result.exit_code == 0
     (row,) = json.loads(result.output)
     assert row["episodes"] == 3 and row["latest_checkpoint"] == "step_00000150.h5"
+
+
+def test_two_writers_of_one_run_lose_no_rows(tmp_path, good_run):
+    """Training and a ``kartrl eval`` of the same run both append to run.h5."""
+    run = tmp_path / "run"
+    shutil.copytree(good_run, run)
+    before = len(RunStore.open(run).read_table("evaluations")["step"])
+    script = tmp_path / "writer.py"
+    script.write_text(
+        textwrap.dedent("""
+        import sys
+        from kartrl.runs import RunStore
+        store = RunStore.open(sys.argv[1])
+        for i in range(25):
+            store.append_evaluation({"step": int(sys.argv[2]) * 1000 + i, "episodes": 1})
+    """)
+    )
+    writers = [subprocess.Popen([sys.executable, str(script), str(run), str(k)]) for k in (1, 2)]
+    assert [w.wait() for w in writers] == [0, 0]
+    steps = RunStore.open(run).read_table("evaluations")["step"]
+    assert len(steps) == before + 50

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 from collections.abc import Callable, Iterator
@@ -42,17 +43,21 @@ def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
 
     ``edit(f)`` is applied to a copy at ``<path>.tmp``, which is synced and renamed over
     ``path``: a crash leaves the previous complete file, and readers that have ``path`` open
-    keep reading a consistent (older) file.
+    keep reading a consistent (older) file. Writers in different processes (training and a
+    ``kartrl eval`` of the same run) take turns through an exclusive lock on ``<path>.lock``,
+    so neither loses the other's rows.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    shutil.copyfile(path, tmp)
-    try:
-        with h5py.File(tmp, "a") as f:
-            edit(f)
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with open(path.with_name(path.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        shutil.copyfile(path, tmp)
+        try:
+            with h5py.File(tmp, "a") as f:
+                edit(f)
+                f.flush()
+                os.fsync(f.id.get_vfd_handle())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
