@@ -16,6 +16,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from kartrl.envs import TRACKS
 from kartrl.errors import KartrlError
 
 app = typer.Typer(
@@ -28,7 +29,6 @@ app = typer.Typer(
 console = Console()
 err_console = Console(stderr=True)
 
-TRACKS = ("farm", "raceway", "mountain")
 RACE_AGENTS = ("expert", "drqn", "supervised", "straight", "random")
 TABLE1_AGENTS = {"drqn": "DRQN (kartrl)", "supervised": "Supervised", "expert": "Expert"}
 

@@ -7,6 +7,7 @@ preprocessing can never differ. Heavy imports happen inside it: ``import kartrl`
 from __future__ import annotations
 
 TRACKS = ("farm", "raceway", "mountain")
+"""The built-in simulator's tracks (after Moo Moo Farm, Luigi Raceway, Choco Mountain)."""
 
 
 def make_env(

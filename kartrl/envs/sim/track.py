@@ -29,10 +29,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from kartrl.envs import TRACKS
 from kartrl.errors import KartrlError
 
 TRACK_DIR = Path(__file__).with_name("tracks")
-TRACK_NAMES = ("farm", "raceway", "mountain")
+TRACK_NAMES = TRACKS  # the built-in tracks, one JSON file each in TRACK_DIR
 
 SURFACE_ROAD = 0
 SURFACE_OFFROAD = 1
