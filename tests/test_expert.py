@@ -16,7 +16,7 @@ def test_expert_finishes_every_race_in_one_to_three_minutes(expert_results):
         assert summary.dnf == 0
         for record in summary.races:
             assert record.finished and 60 <= record.race_time <= 180
-            assert record.landmarks == 60
+            assert record.landmarks == 120
 
 
 def test_farm_is_easiest_and_mountain_hardest(expert_results):

@@ -192,7 +192,7 @@ def test_time_limit_truncates_as_dnf():
 def test_landmark_rewards_grow_towards_the_finish():
     env = KartEnv("farm", obs_size=(32, 32), grayscale=True, step_cost=0.0)
     pay = env._landmark_pay
-    assert len(pay) == 60 and np.all(np.diff(pay) > 0)
+    assert len(pay) == 120 and np.all(np.diff(pay) > 0)
     assert pay[0] == pytest.approx(1.0) and pay[-1] == pytest.approx(3.0)
     assert env.finish_reward > 10 * pay.max()  # the big final reward
 

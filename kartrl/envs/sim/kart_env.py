@@ -89,7 +89,7 @@ class KartEnv(gym.Env):
     * ``grayscale``: grey observations, default ``False``.
     * ``frame_skip``: game frames per ``step`` with the action held (one observation kept,
       rewards summed); default 1. Skipped frames are not drawn.
-    * ``laps`` (3), ``landmarks_per_lap`` (the track's, 20), ``landmark_reward`` (1.0),
+    * ``laps`` (3), ``landmarks_per_lap`` (the track's, 40), ``landmark_reward`` (1.0),
       ``finish_reward`` (100.0), ``step_cost`` (0.005), ``stall_seconds`` (10.0),
       ``time_limit`` (300.0 s), ``start_jitter`` (False), ``hud`` (True).
     * ``render_mode``: ``"rgb_array"`` makes ``render()`` return RGB at ``render_size``

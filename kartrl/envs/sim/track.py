@@ -10,7 +10,7 @@ A track file is JSON (see ``tracks/*.json``)::
       "road_width": 14.0,                # metres
       "offroad_width": null,             # metres of off-road beside the road before a wall;
                                          # null: no walls except the fence around the map
-      "landmarks_per_lap": 20,
+      "landmarks_per_lap": 40,
       "theme": {...}                     # colours and decorations, see kartrl.envs.sim.texture
     }
 
@@ -225,7 +225,7 @@ def load_track(name: str) -> Track:
         control_points=points,
         road_width=road_width,
         offroad_width=offroad,
-        landmarks_per_lap=int(spec.get("landmarks_per_lap", 20)),
+        landmarks_per_lap=int(spec.get("landmarks_per_lap", 40)),
         theme=dict(spec.get("theme", {})),
         centre=centre,
         tangent=tangent,
