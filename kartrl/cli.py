@@ -291,21 +291,31 @@ def race(
     from kartrl.evaluate.race import make_race_agent
     from kartrl.evaluate.race import race as run_races
 
-    summaries = []
+    summaries, missing = [], {}
     with user_errors():
         for i, name in enumerate(tracks):
             for who in agents:
-                driver = make_race_agent(who, name, checkpoint)
+                try:
+                    driver = make_race_agent(who, name, checkpoint)
+                except KartrlError as exc:
+                    if not compare:
+                        raise
+                    missing[(name, who)] = str(exc)  # a Table 1 cell without a model
+                    continue
                 status = f"racing {who} on {name}…"
                 with console.status(status, spinner="dots") if not as_json else _nullcontext():
                     first = i == 0 and who == agents[0]
                     summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
                                                video=video if first else None))  # fmt: skip
     if as_json:
-        sys.stdout.write(json.dumps([s.to_dict() for s in summaries], indent=2) + "\n")
+        rows = [s.to_dict() for s in summaries]
+        rows += [{"track": t, "agent": a, "error": e} for (t, a), e in missing.items()]
+        sys.stdout.write(json.dumps(rows, indent=2) + "\n")
         return
     if compare:
         console.print(table1(summaries, tracks, episodes))
+        for (t, a), e in missing.items():
+            console.print(f"[dim]{t} · {a}: {e}[/]", highlight=False)
     else:
         console.print(race_table(summaries, episodes))
     if video:
@@ -335,7 +345,10 @@ def table1(summaries, tracks: list[str], episodes: int) -> Table:
     for t in tracks:
         row = [t]
         for who in TABLE1_AGENTS:
-            s = cells[(t, who)]
+            s = cells.get((t, who))
+            if s is None:
+                row.append("no model")
+                continue
             text = fmt_time(s.mean_time)
             row.append(text + (f", {s.dnf} DNF" if s.dnf else ""))
         table.add_row(*row)

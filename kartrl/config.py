@@ -16,7 +16,10 @@ A :class:`Config` groups four sections, one per box of the design: :class:`EnvCo
     quarter) and the final 1x2 map keeps left and right apart; see :mod:`kartrl.model`.
     Minibatch 16 x 8 and one update per 8 env steps: measured on the 2-core dev machine, the
     learner does ~37 updates/s, and the whole loop on the farm track ~275 env steps/s
-    (~640 steps/s for acting alone); see ``benchmarks/learner_throughput.py``.
+    (~640 steps/s for acting alone); see ``benchmarks/learner_throughput.py``. It also departs
+    from the paper where that was needed to learn within the budget (measured in
+    ``docs/training.md``): no batch norm, 3-step double-DQN targets, Huber loss, epsilon
+    decaying over 100k steps, 400k steps in all.
 ``tiny``
     A few-second configuration for tests.
 
@@ -312,7 +315,20 @@ def _paper() -> Config:
 
 
 def _cpu() -> Config:
-    return Config(preset="cpu")
+    # Departures from the paper that made the DRQN learn on two cores (docs/training.md):
+    # no batch norm (its train/eval statistics disagree between learner, target and actor),
+    # 3-step double-DQN targets, Huber loss (the finish pays 100), a faster epsilon decay.
+    return Config(
+        preset="cpu",
+        model=ModelConfig(batch_norm=False),
+        train=TrainConfig(
+            total_steps=400_000,
+            eps_decay_steps=100_000,
+            n_step=3,
+            double_dqn=True,
+            loss="huber",
+        ),
+    )
 
 
 def _tiny() -> Config:

@@ -158,7 +158,8 @@ def test_race_compare_is_table_1(tmp_path, tiny_run, monkeypatch):
     shutil.copy(run / "checkpoints" / "step_00000060.h5", models / "drqn-farm.h5")
     monkeypatch.setattr(kartrl.shipped, "MODELS_DIRS", (models,))
     result = runner.invoke(app, ["race", "--compare", "--episodes", "1"])
-    assert result.exit_code == 2 and "no shipped supervised model" in result.output
+    assert result.exit_code == 0 and "no model" in result.output
+    assert "no shipped supervised model" in result.output
     shutil.copy(kartrl.shipped.Path(__file__).parents[1] / "models" / "supervised-farm.h5",
                 models / "supervised-farm.h5")  # fmt: skip
     result = runner.invoke(app, ["race", "--compare", "--episodes", "1"])
