@@ -178,15 +178,18 @@ def plot_streams(race: RaceStreams, path: str | Path, moments: int = 6) -> list[
             if row == 1:
                 ax.annotate(letters[i % 26], (t[step], 1.0), xycoords=("data", "axes fraction"),
                             ha="center", va="bottom", fontsize=9)  # fmt: skip
-        ax.set_ylabel(_LABELS.get(key, key), fontsize=9)
+        label = _LABELS.get(key, key) if "a" in race.streams or key != "q" else "Q(s, a)"
+        ax.set_ylabel(label, fontsize=9)
         ax.grid(alpha=0.3)
         if row == 1:
             ax.legend(loc="best", fontsize=8, ncol=len(race.action_names), framealpha=0.7)
     ax.set_xlabel("race time (game seconds)")
     how = "finished" if race.finished else "did not finish"
+    where = ("the leading action of A changes or A sharpens" if "a" in race.streams
+             else "the greedy action changes")  # fmt: skip
     fig.suptitle(
         f"Streams of one greedy race ({race.head} head): {how}, {race.race_time:.1f} s, "
-        f"{len(t)} steps; thumbnails where the leading action of A changes or A sharpens",
+        f"{len(t)} steps; thumbnails where {where}",
         fontsize=10,
     )
     path = Path(path)
