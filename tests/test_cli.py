@@ -113,14 +113,18 @@ def test_train_refuses_an_existing_run_and_leaves_it_untouched(tmp_path):
     assert (run / "run.h5").read_bytes() == before
 
 
-def test_race_bad_checkpoint_is_one_line(tmp_path):
+def test_race_bad_checkpoint_is_one_line(tmp_path, monkeypatch):
     bad = tmp_path / "bad.h5"
     bad.write_bytes(b"not an hdf5 file")
     for target in (str(tmp_path / "missing"), str(bad)):
         result = runner.invoke(app, ["race", "--checkpoint", target])
         assert result.exit_code == 2, result.output
         assert "error:" in result.output and len(result.output.strip().splitlines()) == 1
-    assert runner.invoke(app, ["race", "--agent", "drqn"]).exit_code == 2
+    import kartrl.shipped
+
+    monkeypatch.setattr(kartrl.shipped, "MODELS_DIRS", (tmp_path / "no-models",))
+    result = runner.invoke(app, ["race", "--agent", "drqn"])
+    assert result.exit_code == 2 and "no shipped drqn model" in result.output
 
 
 @pytest.fixture(scope="module")
@@ -192,3 +196,11 @@ def test_runs_export_ships_a_model_that_races(tiny_run, tmp_path):
     assert (tmp_path / "models" / "drqn-farm.run.h5").is_file()
     result = runner.invoke(app, ["race", "--checkpoint", str(out), "--episodes", "1", "--json"])
     assert result.exit_code == 0, result.output
+
+
+def test_shipped_drqn_model_loads_and_races_one_lap():
+    """The committed models/drqn-farm.h5 is a valid checkpoint that kartrl can drive."""
+    result = runner.invoke(app, ["race", "--agent", "drqn", "--episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    (summary,) = json.loads(result.output)
+    assert summary["agent"] == "drqn" and summary["races"][0]["landmarks"] > 0
