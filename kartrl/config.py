@@ -231,10 +231,7 @@ class Config:
 
     def validate(self) -> None:
         """Raise :class:`ValueError` for inconsistent or out-of-range settings."""
-        for (section, name), allowed in _CHOICES.items():
-            value = getattr(getattr(self, section), name)
-            if value not in allowed:
-                raise ValueError(f"{section}.{name}={value!r}: expected one of {allowed}")
+        check_choices(self, _CHOICES)
         r = self.replay
         if r.seq_len < 2 or not 0 <= r.burn_in <= r.seq_len - 2:
             raise ValueError(
@@ -266,6 +263,15 @@ class Config:
     def from_dict(cls, data: dict[str, Any]) -> Config:
         """Inverse of :meth:`to_dict`; unknown keys raise :class:`ValueError`."""
         return sections_from_dict(cls, data, _SECTIONS, "config")
+
+
+def check_choices(cfg: Any, choices: dict[tuple[str, str], tuple[str, ...]]) -> None:
+    """Raise :class:`ValueError` when a ``(section, field)`` of ``cfg`` is not one of its
+    allowed values."""
+    for (section, name), allowed in choices.items():
+        value = getattr(getattr(cfg, section), name)
+        if value not in allowed:
+            raise ValueError(f"{section}.{name}={value!r}: expected one of {allowed}")
 
 
 def sections_from_dict(cls: type, data: dict[str, Any], sections: tuple[str, ...], what: str):

@@ -25,7 +25,7 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
-from kartrl.config import _parse, sections_from_dict  # the DRQN config's converters
+from kartrl.config import _parse, check_choices, sections_from_dict  # shared with the DRQN config
 
 __all__ = [
     "SupervisedConfig",
@@ -180,10 +180,7 @@ class SupervisedConfig:
 
     def validate(self) -> None:
         """Raise :class:`ValueError` for inconsistent or out-of-range settings."""
-        for (section, name), allowed in _CHOICES.items():
-            value = getattr(getattr(self, section), name)
-            if value not in allowed:
-                raise ValueError(f"{section}.{name}={value!r}: expected one of {allowed}")
+        check_choices(self, _CHOICES)
         m = self.model
         if not (len(m.channels) == len(m.kernels) == len(m.strides)) or not m.channels:
             raise ValueError(
