@@ -18,8 +18,9 @@ A :class:`Config` groups four sections, one per box of the design: :class:`EnvCo
     learner does ~37 updates/s, and the whole loop on the farm track ~275 env steps/s
     (~640 steps/s for acting alone); see ``benchmarks/learner_throughput.py``. It also departs
     from the paper where that was needed to learn within the budget (measured in
-    ``docs/training.md``): no batch norm, 3-step double-DQN targets, Huber loss, epsilon
-    decaying over 100k steps, 400k steps in all.
+    ``docs/training.md``): no batch norm, 3-step double-DQN targets, epsilon decaying over 100k
+    steps, 400k steps in all, and the ``plain`` head (``--set model.head=paper`` for the
+    paper's two streams).
 ``tiny``
     A few-second configuration for tests.
 
@@ -321,19 +322,14 @@ def _paper() -> Config:
 
 
 def _cpu() -> Config:
-    # Departures from the paper that made the DRQN learn on two cores (docs/training.md):
-    # no batch norm (its train/eval statistics disagree between learner, target and actor),
-    # 3-step double-DQN targets, Huber loss (the finish pays 100), a faster epsilon decay.
+    # The recipe of the shipped farm model (models/README.md, docs/training.md): departures from
+    # the paper that made the DRQN learn on two cores. No batch norm (its train/eval statistics
+    # disagree between learner, target and actor), 3-step double-DQN targets, a faster epsilon
+    # decay, and the plain head, which learnt fastest of the heads tried.
     return Config(
         preset="cpu",
-        model=ModelConfig(batch_norm=False),
-        train=TrainConfig(
-            total_steps=400_000,
-            eps_decay_steps=100_000,
-            n_step=3,
-            double_dqn=True,
-            loss="huber",
-        ),
+        model=ModelConfig(batch_norm=False, head="plain"),
+        train=TrainConfig(total_steps=400_000, eps_decay_steps=100_000, n_step=3, double_dqn=True),
     )
 
 
