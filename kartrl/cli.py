@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Annotated
 
@@ -303,7 +303,7 @@ def race(
                     missing[(name, who)] = str(exc)  # a Table 1 cell without a model
                     continue
                 status = f"racing {who} on {name}…"
-                with console.status(status, spinner="dots") if not as_json else _nullcontext():
+                with console.status(status, spinner="dots") if not as_json else nullcontext():
                     first = i == 0 and who == agents[0]
                     summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
                                                video=video if first else None))  # fmt: skip
@@ -562,11 +562,6 @@ def runs_export(
         done, total = evaluation["episodes"] - evaluation["dnf"], evaluation["episodes"]
         mean = fmt_time(evaluation["race_time_mean"])
         console.print(f"races: {done}/{total} finished, mean time {mean} s")
-
-
-@contextmanager
-def _nullcontext():
-    yield
 
 
 def main() -> None:  # pragma: no cover - console entry point
