@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 from collections.abc import Callable, Iterator
@@ -10,6 +9,11 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import h5py
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows has no flock: one writer per run is assumed
+    fcntl = None
 
 __all__ = ["atomic_h5", "rewrite_h5"]
 
@@ -50,7 +54,8 @@ def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with open(path.with_name(path.name + ".lock"), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        if fcntl is not None:
+            fcntl.flock(lock, fcntl.LOCK_EX)
         shutil.copyfile(path, tmp)
         try:
             with h5py.File(tmp, "a") as f:
