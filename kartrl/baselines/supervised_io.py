@@ -132,9 +132,7 @@ class SteeringData:
     def save(self, path: str | Path) -> Path:
         """Write the samples to ``path`` atomically."""
         path = Path(path)
-        with atomic_h5(path) as f:
-            f.attrs["kind"] = DATA_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
+        with atomic_h5(path, DATA_KIND, SCHEMA_VERSION) as f:
             chunks = (min(max(len(self), 1), 64), *self.frames.shape[1:])
             f.create_dataset("frames", data=self.frames, compression="gzip", chunks=chunks)
             for name in ("labels", "driven", "episode", "round", "val"):
@@ -177,16 +175,11 @@ class SupervisedRun:
     @classmethod
     def create(cls, root: str | Path, config: SupervisedConfig) -> SupervisedRun:
         """Make a new run folder (it may exist but must not hold a run yet)."""
-        from kartrl import __version__
 
         run = cls(root)
         if run.path.exists():
             raise RunError(f"{run.path} already exists; choose another run folder")
-        with atomic_h5(run.path) as f:
-            f.attrs["kind"] = RUN_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["kartrl_version"] = __version__
-            f.attrs["config"] = json.dumps(config.to_dict())
+        with atomic_h5(run.path, RUN_KIND, SCHEMA_VERSION, config) as f:
             f.attrs["created"] = time.time()
             group = f.create_group("rounds")
             for name, dtype in ROUND_FIELDS.items():
@@ -255,14 +248,9 @@ def save_model(
     metrics: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write the network's tensors and config to ``path`` atomically (no pickle)."""
-    from kartrl import __version__
 
     path = Path(path)
-    with atomic_h5(path) as f:
-        f.attrs["kind"] = MODEL_KIND
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["kartrl_version"] = __version__
-        f.attrs["config"] = json.dumps(config.to_dict())
+    with atomic_h5(path, MODEL_KIND, SCHEMA_VERSION, config) as f:
         f.attrs["round"] = int(round_index)
         f.attrs["samples"] = int(samples)
         f.attrs["metrics"] = json.dumps(dict(metrics or {}))

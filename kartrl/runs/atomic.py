@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import h5py
 
@@ -19,19 +21,30 @@ __all__ = ["atomic_h5", "rewrite_h5"]
 
 
 @contextmanager
-def atomic_h5(path: str | Path) -> Iterator[h5py.File]:
+def atomic_h5(
+    path: str | Path, kind: str, schema_version: int, config: Any = None
+) -> Iterator[h5py.File]:
     """Write the HDF5 file ``path`` so that it is either complete or not there at all.
 
-    Yields a new file opened at ``<path>.tmp``. When the block ends without an error the file
-    gets ``attrs["complete"] = True``, is flushed and synced to disk, and is renamed over
-    ``path``; on an error the temporary file is removed. A process killed inside the block
-    leaves only the ``.tmp`` file, which readers never open.
+    Every kartrl file starts with the same identity: attrs ``kind``, ``schema_version``,
+    ``kartrl_version`` and, when ``config`` is given, ``config`` (its ``to_dict()`` as JSON).
+    Yields a new file opened at ``<path>.tmp`` with those written. When the block ends without
+    an error the file gets ``attrs["complete"] = True``, is flushed and synced to disk, and is
+    renamed over ``path``; on an error the temporary file is removed. A process killed inside
+    the block leaves only the ``.tmp`` file, which readers never open.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     try:
         with h5py.File(tmp, "w") as f:
+            from kartrl import __version__
+
+            f.attrs["kind"] = kind
+            f.attrs["schema_version"] = int(schema_version)
+            f.attrs["kartrl_version"] = __version__
+            if config is not None:
+                f.attrs["config"] = json.dumps(config.to_dict())
             yield f
             f.attrs["complete"] = True
             f.flush()

@@ -121,14 +121,9 @@ def save_checkpoint(
     ``actor`` is the actor's episode in progress (arrays go to datasets, the rest to JSON);
     ``replay_snapshot`` names the snapshot file written for the same step.
     """
-    from kartrl import __version__
 
     path = Path(path)
-    with atomic_h5(path) as f:
-        f.attrs["kind"] = CHECKPOINT_KIND
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["kartrl_version"] = __version__
-        f.attrs["config"] = json.dumps(config.to_dict())
+    with atomic_h5(path, CHECKPOINT_KIND, SCHEMA_VERSION, config) as f:
         f.attrs["n_actions"] = int(n_actions)
         f.attrs["step"] = int(step)
         f.attrs["counters"] = json.dumps(counters)

@@ -27,14 +27,10 @@ FRAME_CHUNK = 64
 
 def save_snapshot(path: str | Path, state: dict[str, Any], step: int) -> Path:
     """Write ``state`` (arrays and scalars) atomically to ``path``; returns the path."""
-    from kartrl import __version__
 
     path = Path(path)
     scalars = {}
-    with atomic_h5(path) as f:
-        f.attrs["kind"] = SNAPSHOT_KIND
-        f.attrs["schema_version"] = SCHEMA_VERSION
-        f.attrs["kartrl_version"] = __version__
+    with atomic_h5(path, SNAPSHOT_KIND, SCHEMA_VERSION) as f:
         f.attrs["step"] = int(step)
         for key, value in state.items():
             if isinstance(value, np.ndarray) and value.ndim > 0:

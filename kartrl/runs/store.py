@@ -67,16 +67,11 @@ class RunStore:
     @classmethod
     def create(cls, root: str | Path, config: Config, flush_every: float = 5.0) -> RunStore:
         """Make a new run folder (it may exist but must not hold a run yet)."""
-        from kartrl import __version__
 
         store = cls(root, flush_every)
         if store.path.exists():
             raise RunError(f"{store.path} already exists; open it or choose another folder")
-        with atomic_h5(store.path) as f:
-            f.attrs["kind"] = RUN_KIND
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["kartrl_version"] = __version__
-            f.attrs["config"] = json.dumps(config.to_dict())
+        with atomic_h5(store.path, RUN_KIND, SCHEMA_VERSION, config) as f:
             f.attrs["created"] = time.time()
             for table, columns in _TABLES.items():
                 group = f.create_group(table)
