@@ -540,7 +540,11 @@ def runs_export(
     run: Annotated[str, typer.Argument(help="A run folder.")],
     out: Annotated[str, typer.Option(help="Model file to write, e.g. models/drqn-farm.h5.")],
     checkpoint: Annotated[
-        str | None, typer.Option(help="Which checkpoint file (default: the run's latest).")
+        str | None,
+        typer.Option(
+            help="Which checkpoint file (default: the run's latest; RUN/checkpoints/best for the "
+            "best evaluated one)."
+        ),
     ] = None,
     races: Annotated[
         int, typer.Option(min=0, help="Race it this many times and keep the result in the log.")

@@ -19,8 +19,8 @@ A :class:`Config` groups four sections, one per box of the design: :class:`EnvCo
     (~640 steps/s for acting alone); see ``benchmarks/learner_throughput.py``. It also departs
     from the paper where that was needed to learn within the budget (measured in
     ``docs/training.md``): no batch norm, 3-step double-DQN targets, epsilon decaying over 100k
-    steps, 400k steps in all, and the ``plain`` head (``--set model.head=paper`` for the
-    paper's two streams).
+    steps, 400k steps in all, the ``plain`` head (``--set model.head=paper`` for the
+    paper's two streams), rewards clipped to 1 and the finish line bootstrapped past.
 ``tiny``
     A few-second configuration for tests.
 
@@ -167,6 +167,12 @@ class TrainConfig:
             targets; R2D2 uses 5).
         stall_is_terminal: learn a "stuck" DNF (``info["stalled"]``) as the end of the episode,
             not as a time limit to bootstrap past (see :class:`kartrl.train.actor.Actor`).
+        finish_is_terminal: learn a finished race (``info["finished"]``) as the end of the
+            episode (the paper). ``False`` bootstraps past it as past a time limit: the last lap
+            looks like the others, so a terminal finish teaches different values for the same
+            picture of the start/finish line.
+        reward_clip: clip each step's reward to ``[-reward_clip, reward_clip]`` before it goes
+            into the replay (``0``: no clipping, the paper). Episode rows keep the env's reward.
         grad_clip: max global gradient norm (``0`` disables clipping).
         target_update_every: copy Q to Q' every this many ``target_update_unit``.
         target_update_unit: ``episodes`` (paper) or ``updates``.
@@ -174,6 +180,10 @@ class TrainConfig:
         eps_end: final exploration rate (kept after the decay).
         eps_decay_steps: env steps over which epsilon decays linearly.
         checkpoint_every: env steps between checkpoints (``0``: only at the end).
+        eval_episodes: greedy episodes raced at every checkpoint (``0``: none); the results go
+            to the run's ``evaluations`` table and ``checkpoints/best`` names the best
+            checkpoint (see :mod:`kartrl.train.validation`).
+        eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         device: ``cpu``, ``cuda`` or ``auto``.
         seed: seed for torch, numpy and the env.
         torch_threads: torch intra-op threads (``0``: leave torch's default).
@@ -192,6 +202,8 @@ class TrainConfig:
     double_dqn: bool = False
     n_step: int = 1
     stall_is_terminal: bool = True
+    finish_is_terminal: bool = True
+    reward_clip: float = 0.0
     grad_clip: float = 10.0
     target_update_every: int = 10
     target_update_unit: str = "episodes"
@@ -199,6 +211,8 @@ class TrainConfig:
     eps_end: float = 0.1
     eps_decay_steps: int = 150_000
     checkpoint_every: int = 50_000
+    eval_episodes: int = 0
+    eval_seed: int = 1000
     device: str = "auto"
     seed: int = 0
     torch_threads: int = 0
@@ -248,6 +262,10 @@ class Config:
         t = self.train
         if t.n_step < 1:
             raise ValueError(f"train.n_step={t.n_step} must be at least 1")
+        if t.eval_episodes < 0:
+            raise ValueError(f"train.eval_episodes={t.eval_episodes} must be >= 0 (0: none)")
+        if t.reward_clip < 0:
+            raise ValueError(f"train.reward_clip={t.reward_clip} must be >= 0 (0: no clipping)")
         if t.batch_size < 1 or t.train_every < 1 or t.target_update_every < 1:
             raise ValueError("train.batch_size, train_every, target_update_every must be >= 1")
 
@@ -325,11 +343,22 @@ def _cpu() -> Config:
     # The recipe of the shipped farm model (models/README.md, docs/training.md): departures from
     # the paper that made the DRQN learn on two cores. No batch norm (its train/eval statistics
     # disagree between learner, target and actor), 3-step double-DQN targets, a faster epsilon
-    # decay, and the plain head, which learnt fastest of the heads tried.
+    # decay, and the plain head, which learnt fastest of the heads tried. Rewards clipped to 1
+    # and the finish bootstrapped past: every lap then pays the same for the same picture, so the
+    # start/finish line no longer looks like a 100-point cliff on laps 1 and 2.
     return Config(
         preset="cpu",
         model=ModelConfig(batch_norm=False, head="plain"),
-        train=TrainConfig(total_steps=400_000, eps_decay_steps=100_000, n_step=3, double_dqn=True),
+        train=TrainConfig(
+            total_steps=400_000,
+            eps_decay_steps=100_000,
+            n_step=3,
+            double_dqn=True,
+            finish_is_terminal=False,
+            reward_clip=1.0,
+            checkpoint_every=25_000,
+            eval_episodes=5,
+        ),
     )
 
 

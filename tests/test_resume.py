@@ -229,3 +229,26 @@ def test_two_writers_of_one_run_lose_no_rows(tmp_path, good_run):
     assert [w.wait() for w in writers] == [0, 0]
     steps = RunStore.open(run).read_table("evaluations")["step"]
     assert len(steps) == before + 50
+
+
+def test_resume_with_evaluations_keeps_the_table_and_the_best_pointer(tmp_path):
+    evals = ["train.eval_episodes=3"]
+
+    def cfg(total):
+        return build_config("tiny", [f"train.total_steps={total}", "train.checkpoint_every=40",
+                                     *evals])  # fmt: skip
+
+    straight = tmp_path / "straight"
+    train(cfg(160), make_env_factory(cfg(160)), run=RunStore.create(straight, cfg(160)))
+    resumed = tmp_path / "resumed"
+    train(cfg(80), make_env_factory(cfg(80)), run=RunStore.create(resumed, cfg(80)))
+    store = RunStore.open(resumed)
+    store.update_config(cfg(160))
+    train(cfg(160), make_env_factory(cfg(160)), run=store, resume=True)
+    a, b = RunStore.open(straight), RunStore.open(resumed)
+    ta, tb = a.read_table("evaluations"), b.read_table("evaluations")
+    assert list(ta["step"]) == [40, 80, 120, 160]
+    for column in ta:
+        if column != "wall_time":
+            assert np.array_equal(ta[column], tb[column], equal_nan=True), column
+    assert a.best_checkpoint().name == b.best_checkpoint().name

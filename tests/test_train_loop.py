@@ -7,11 +7,14 @@ import threading
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from kartrl.config import build_config
+from kartrl.model import build_model
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.train import RecurrentPolicy, make_env_factory, train
+from kartrl.train.validation import best_row, greedy_evaluation
 
 
 class CueEnv(gym.Env):
@@ -133,3 +136,56 @@ def test_trains_on_the_built_in_simulator():
     cfg = build_config("tiny", ["train.total_steps=120", "env.max_episode_steps=40"])
     result = train(cfg, make_env_factory(cfg))
     assert result.steps == 120 and result.episodes >= 3 and result.updates > 0
+
+
+def test_checkpoints_are_raced_greedily_and_the_best_is_named(tmp_path):
+    base = ["train.total_steps=240", "train.checkpoint_every=100"]
+    plain = build_config("tiny", base)
+    evaluated = build_config("tiny", [*base, "train.eval_episodes=6", "train.eval_seed=50"])
+    result = train(evaluated, CueEnv, run=RunStore.create(tmp_path / "a", evaluated))
+    reference = train(plain, CueEnv, run=RunStore.create(tmp_path / "b", plain))
+    # evaluating uses its own env and no random numbers of the training: same weights
+    wa, wb = result.learner.online.state_dict(), reference.learner.online.state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+    store = RunStore.open(tmp_path / "a")
+    table = store.read_table("evaluations")
+    assert list(table["step"]) == [100, 200, 240]
+    assert (table["episodes"] == 6).all() and (table["seed"] == 50).all()
+    assert (table["epsilon"] == 0).all() and (table["finish_rate"] == 0).all()
+    assert set(np.round(table["reward_mean"] * 6).astype(int)) <= set(range(-6, 7, 2))
+    best_step = int(table["step"][np.argmax(table["reward_mean"])])  # first of equals wins
+    assert store.best_checkpoint() == store.checkpoint_path(best_step)
+    pointer = tmp_path / "a" / "checkpoints" / "best"
+    assert load_checkpoint(pointer).step == best_step
+    assert RunStore.open(tmp_path / "b").best_checkpoint() is None
+
+
+def test_greedy_evaluation_matches_a_policy_driven_by_hand():
+    cfg = build_config("tiny")
+    model = build_model(cfg.obs_shape, 2, cfg.model)
+    row = greedy_evaluation(model, CueEnv(), episodes=8, seed=3, step=7)
+    policy, env, total = RecurrentPolicy(model), CueEnv(), 0.0
+    for i in range(8):
+        obs, _ = env.reset(seed=3 + i)
+        policy.reset()
+        done = False
+        while not done:
+            obs, reward, done, _, _ = env.step(policy.act(obs))
+            total += reward
+    assert row["reward_mean"] == pytest.approx(total / 8)
+    assert row["step"] == 7 and row["dnf"] == 8 and np.isnan(row["race_time_mean"])
+
+
+def test_best_row_ranks_finishes_before_reward_and_keeps_to_its_own_rows():
+    table = {
+        "step": np.array([10, 20, 30, 40, 50]),
+        "episodes": np.array([10, 10, 10, 10, 5]),
+        "seed": np.array([1000, 1000, 1000, 0, 1000]),
+        "epsilon": np.array([0.0, 0.0, 0.0, 0.0, 0.0]),
+        "finish_rate": np.array([0.2, 0.9, 0.9, 1.0, 1.0]),
+        "reward_mean": np.array([500.0, 100.0, 120.0, 900.0, 900.0]),
+    }
+    assert best_row(table, episodes=10, seed=1000)["step"] == 30  # 40: other seed, 50: 5 races
+    assert best_row(table, episodes=10, seed=1000, up_to=25)["step"] == 20
+    assert best_row(table, episodes=10, seed=1000, up_to=5) is None

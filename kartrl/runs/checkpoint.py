@@ -150,8 +150,13 @@ def save_checkpoint(
     return path
 
 
+POINTERS = ("latest", "best")
+
+
 def resolve_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file from a file path, a run folder, or its ``checkpoints`` folder."""
+    """A checkpoint file from a file path, a run folder, or its ``checkpoints`` folder (its
+    latest checkpoint), or one of the pointer files ``checkpoints/latest`` and
+    ``checkpoints/best``."""
     path = Path(path)
     if path.is_dir():
         folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
@@ -159,6 +164,8 @@ def resolve_checkpoint(path: str | Path) -> Path:
         if not pointer.is_file():
             raise RunError(f"{path}: no checkpoint found (missing {pointer})")
         path = folder / pointer.read_text().strip()
+    elif path.name in POINTERS and path.is_file() and path.stat().st_size < 256:
+        path = path.parent / path.read_text().strip()  # checkpoints/latest or checkpoints/best
     if not path.is_file():
         raise RunError(f"checkpoint {path} does not exist")
     return path

@@ -233,6 +233,24 @@ class RunStore:
                     old.unlink()
         return path
 
+    def set_best(self, checkpoint: Path | None) -> None:
+        """Point ``checkpoints/best`` at ``checkpoint`` (``None``: remove the pointer)."""
+        pointer = self.checkpoint_dir / "best"
+        if checkpoint is None:
+            pointer.unlink(missing_ok=True)
+            return
+        tmp = pointer.with_name("best.tmp")
+        tmp.write_text(Path(checkpoint).name + "\n")
+        os.replace(tmp, pointer)
+
+    def best_checkpoint(self) -> Path | None:
+        """The checkpoint ``checkpoints/best`` names (see :mod:`kartrl.train.validation`)."""
+        pointer = self.checkpoint_dir / "best"
+        if not pointer.is_file():
+            return None
+        path = self.checkpoint_dir / pointer.read_text().strip()
+        return path if path.is_file() else None
+
     def remove_temporaries(self) -> list[Path]:
         """Delete ``*.tmp`` files left by writes that were cut off (they are never read)."""
         stale = [p for d in (self.root, self.checkpoint_dir, self.snapshot_dir) if d.is_dir()

@@ -33,6 +33,7 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
     updates = store.read_table("updates")
     checkpoints = store.checkpoints()
     latest = store.latest_checkpoint()
+    best = store.best_checkpoint()
     snapshots = sorted(store.snapshot_dir.glob("replay_*.h5"))
     rewards = episodes["reward"]
     finished = episodes["finished"].astype(bool)
@@ -64,6 +65,7 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "best_race_time": number(episodes["race_time"][finished].min()) if first else None,
         "checkpoints": [p.name for p in checkpoints],
         "latest_checkpoint": latest.name if latest else None,
+        "best_checkpoint": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
         "config": cfg.to_dict(),
     }

@@ -60,6 +60,11 @@ class Actor:
             (``info["stalled"]``, the simulator's no-new-landmark DNF) as terminated, so the
             learner does not bootstrap past it: getting stuck ends the race, it is not a time
             limit. Time-limit truncations still bootstrap.
+        finish_is_terminal: store a finished race (``info["finished"]``) as terminated. With
+            ``False`` it is stored as truncated, and the learner bootstraps past the finish line
+            as it does past every other lap's line.
+        reward_clip: store rewards clipped to ``[-reward_clip, reward_clip]`` (``0``: as they
+            come). The episode's reported reward is always the env's own.
     """
 
     def __init__(
@@ -70,6 +75,8 @@ class Actor:
         rng: np.random.Generator,
         obs_shape: tuple[int, int],
         stall_is_terminal: bool = False,
+        finish_is_terminal: bool = True,
+        reward_clip: float = 0.0,
     ):
         if not isinstance(env.action_space, gym.spaces.Discrete):
             raise ValueError(f"need a Discrete action space, got {env.action_space}")
@@ -79,6 +86,8 @@ class Actor:
         self.rng = rng
         self.obs_shape = tuple(obs_shape)
         self.stall_is_terminal = bool(stall_is_terminal)
+        self.finish_is_terminal = bool(finish_is_terminal)
+        self.reward_clip = float(reward_clip)
         self.n_actions = int(env.action_space.n)
         self.obs: np.ndarray | None = None
         self.state = None
@@ -128,10 +137,14 @@ class Actor:
         next_frame = as_frame(obs, self.obs_shape)
         if self.replay is not None:
             stuck = self.stall_is_terminal and truncated and bool(info.get("stalled", False))
-            self.replay.add(
-                self.obs, action, reward, terminated or stuck, truncated and not stuck,
-                self.episode_start, hidden,
-            )  # fmt: skip
+            cut = truncated and not stuck
+            end = terminated or stuck
+            if end and not self.finish_is_terminal and bool(info.get("finished", False)):
+                end, cut = False, True
+            stored = reward
+            if self.reward_clip > 0:
+                stored = min(max(reward, -self.reward_clip), self.reward_clip)
+            self.replay.add(self.obs, action, stored, end, cut, self.episode_start, hidden)
         self._ep_reward += reward
         self._ep_length += 1
         self.episode_start = False

@@ -7,7 +7,8 @@
         actor.step(epsilon)                    # act, store (o, a, r, done) in the replay
         if step >= learning_starts and step % train_every == 0:
             learner.update(replay.sample(...)) # one gradient step on a minibatch of sequences
-        checkpoint every checkpoint_every steps; stop early when asked
+        checkpoint every checkpoint_every steps (greedy evaluation first, when
+        train.eval_episodes > 0; checkpoints/best names the best); stop early when asked
     final checkpoint
 
 Everything is reported through a :class:`~kartrl.progress.Progress` object and, when a
@@ -37,6 +38,7 @@ from kartrl.runs import RunStore
 from kartrl.train.actor import Actor
 from kartrl.train.learner import Learner
 from kartrl.train.schedules import beta_schedule, epsilon_schedule
+from kartrl.train.validation import best_row, greedy_evaluation, rank
 
 __all__ = ["TrainResult", "train", "make_env_factory", "seed_everything"]
 
@@ -129,13 +131,29 @@ def train(
     n_actions = int(env.action_space.n)
     learner = Learner(cfg, n_actions)
     replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.online.hidden)
-    actor = Actor(env, learner.online, replay, rng, cfg.obs_shape, t.stall_is_terminal)
+    actor = Actor(
+        env, learner.online, replay, rng, cfg.obs_shape,
+        t.stall_is_terminal, t.finish_is_terminal, t.reward_clip,
+    )  # fmt: skip
     epsilon_at = epsilon_schedule(t)
     beta_at = beta_schedule(cfg.replay, t.total_steps)
 
-    def checkpoint(step: int, epsilon: float) -> Path | None:
+    eval_env: gym.Env | None = None
+    best: dict[str, Any] | None = None
+
+    def checkpoint(step: int, epsilon: float, evaluate: bool = True) -> Path | None:
+        nonlocal eval_env, best
         if run is None:
             return None
+        row = None
+        if evaluate and t.eval_episodes > 0:
+            eval_env = eval_env or env_factory()
+            row = greedy_evaluation(learner.online, eval_env, t.eval_episodes, t.eval_seed, step)
+            run.append_evaluation(row)
+            progress.message(
+                f"evaluation at step {step:,}: {t.eval_episodes - row['dnf']}/{t.eval_episodes} "
+                f"finished, mean reward {row['reward_mean']:.1f}"
+            )
         path = run.save_checkpoint(
             step,
             config=cfg,
@@ -151,6 +169,10 @@ def train(
             replay_state=replay.state_dict(),
         )
         progress.message(f"checkpoint {path.name}")
+        if row is not None and (best is None or rank(row) > rank(best)):
+            best = row
+            run.set_best(path)
+            progress.message(f"best so far: {path.name}")
         return path
 
     # --- the loop --------------------------------------------------------------------------
@@ -168,6 +190,8 @@ def train(
         start = ckpt.step
         run.truncate_after(start)
         run.remove_temporaries()
+        best = best_row(run.read_table("evaluations"), t.eval_episodes, t.eval_seed, start)
+        run.set_best(run.checkpoint_path(best["step"]) if best is not None else None)
     else:
         actor.reset(seed=t.seed)
     progress.start(t.total_steps)
@@ -225,7 +249,7 @@ def train(
                 progress.message(f"stop requested at step {step + 1}; saving")
                 break
         if last_ckpt is None or not last_ckpt.name.endswith(f"{steps_done:08d}.h5"):
-            last_ckpt = checkpoint(steps_done, epsilon) or last_ckpt
+            last_ckpt = checkpoint(steps_done, epsilon, evaluate=not stopped) or last_ckpt
         if run is not None:
             run.flush()
         elapsed = time.monotonic() - started
@@ -235,5 +259,7 @@ def train(
         )
     finally:
         env.close()
+        if eval_env is not None:
+            eval_env.close()
         progress.finish()
     return TrainResult(steps_done, learner.episodes, learner.updates, stopped, last_ckpt, learner)

@@ -1,0 +1,93 @@
+"""Greedy evaluation during training, and which checkpoint was best.
+
+Q-learning's greedy policy can change a lot between checkpoints of one run (see
+``docs/training.md``), so the last checkpoint is not always the one to keep. With
+``train.eval_episodes > 0`` the loop races the online network greedily (epsilon 0) for that many
+episodes at every checkpoint step, on a separate env from the same factory, with episode ``i``
+reset with seed ``train.eval_seed + i`` (kept apart from ``kartrl eval``'s default seeds, so a
+final check on those seeds is not the data the choice was made on). Each result is a row of the
+run's ``evaluations`` table, and ``checkpoints/best`` names the checkpoint whose evaluation ranks
+highest: most races finished, then the highest mean env reward (for the built-in simulator
+faster races score more, as every frame costs reward).
+
+Nothing here touches the training's random generators, so a run with evaluations trains exactly
+as one without; on resume the pointer is recomputed from the evaluation rows that were kept.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from kartrl.model import DRQN
+from kartrl.train.policy import RecurrentPolicy
+
+__all__ = ["greedy_evaluation", "rank", "best_row"]
+
+
+def greedy_evaluation(model: DRQN, env: gym.Env, episodes: int, seed: int, step: int) -> dict:
+    """Race ``model`` greedily for ``episodes`` episodes; an ``evaluations`` table row.
+
+    Episode ``i`` starts with ``env.reset(seed=seed + i)``. ``finished`` and ``race_time`` come
+    from ``info`` when the env reports them (the built-in simulator, CarRacing's lap); other envs
+    count no finishes and rank by reward alone. The model is left in eval mode, as the actor
+    keeps it.
+    """
+    policy = RecurrentPolicy(model)
+    rewards, landmarks, laps, finished, times = [], [], [], [], []
+    for i in range(episodes):
+        obs, info = env.reset(seed=seed + i)
+        policy.reset()
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
+            total += float(reward)
+            done = terminated or truncated
+        rewards.append(total)
+        landmarks.append(float(info.get("landmark", math.nan)))
+        laps.append(float(info.get("laps_completed", math.nan)))
+        finished.append(bool(info.get("finished", False)))
+        if finished[-1] and "race_time" in info:
+            times.append(float(info["race_time"]))
+    return {
+        "step": int(step),
+        "episodes": int(episodes),
+        "epsilon": 0.0,
+        "seed": int(seed),
+        "reward_mean": float(np.mean(rewards)),
+        "reward_std": float(np.std(rewards)),
+        "landmarks_mean": float(np.mean(landmarks)),
+        "laps_mean": float(np.mean(laps)),
+        "finish_rate": float(np.mean(finished)),
+        "dnf": int(episodes - sum(finished)),
+        "race_time_mean": float(np.mean(times)) if times else math.nan,
+        "race_time_std": float(np.std(times)) if times else math.nan,
+        "wall_time": time.time(),
+    }
+
+
+def rank(row: Mapping[str, Any]) -> tuple[float, float]:
+    """Sort key of an evaluation row: finish rate first, then mean reward (higher is better)."""
+    return (float(row["finish_rate"]), float(row["reward_mean"]))
+
+
+def best_row(
+    table: Mapping[str, np.ndarray], episodes: int, seed: int, up_to: int | None = None
+) -> dict[str, Any] | None:
+    """The best of the loop's own evaluation rows (greedy, ``episodes`` races from ``seed``,
+    at steps ``<= up_to`` when given) in an ``evaluations`` table, or ``None``."""
+    n = len(table.get("step", ()))
+    best = None
+    for i in range(n):
+        row = {k: v[i] for k, v in table.items()}
+        ours = row["epsilon"] == 0 and row["episodes"] == episodes and row["seed"] == seed
+        if not ours or (up_to is not None and row["step"] > up_to):
+            continue
+        if best is None or rank(row) > rank(best):
+            best = row
+    return best
