@@ -8,7 +8,7 @@ consecutive episodes (``reward_threshold`` of ``CarRacing-v3``). The env comes f
 
     python benchmarks/carracing.py                       # cpu preset, 100 000 agent steps
     python benchmarks/carracing.py --steps 20000 --minutes 30
-    python benchmarks/carracing.py --checkpoint runs/x   # evaluation only
+    python benchmarks/carracing.py --checkpoint runs/x/checkpoints/best   # evaluation only
     python benchmarks/carracing.py --preset tiny --steps 300 --episodes 2   # a smoke run
 
 Budget: ``--steps`` agent steps (each is ``env.frame_skip`` = 4 CarRacing frames), stopped
@@ -17,6 +17,12 @@ these cores, so 100 000 agent steps (400 000 frames) take a few hours on 2 cores
 evaluation runs ``--episodes`` (100) greedy episodes on tracks the training never saw (seeds
 ``--eval-seed + i``) and reports CarRacing's own return (the sum of its rewards over the
 frames), the share of laps completed and the road tiles visited.
+
+The run is written to ``--run-dir`` like any ``kartrl train`` run. With the preset's
+``train.eval_episodes`` (cpu: 5) every checkpoint (``--checkpoint-every`` agent steps) is raced
+greedily on seeds ``train.eval_seed + i`` (1000, 1001, ...), and the 100-episode evaluation is of
+the best of those checkpoints (``checkpoints/best``), on other seeds; ``--final`` evaluates the
+last checkpoint instead.
 """
 
 from __future__ import annotations
@@ -120,11 +126,21 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=None, help="evaluate this instead of training")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--json", dest="json_path", default=None, help="write the results here")
+    parser.add_argument("--run-dir", default=None, help="run folder (default: runs/carracing-…)")
+    parser.add_argument("--checkpoint-every", type=int, default=10_000)
+    parser.add_argument("--final", action="store_true", help="evaluate the last checkpoint")
     args = parser.parse_args()
 
-    from kartrl.train import RecurrentPolicy, load_policy, train
+    from kartrl.runs import RunStore, load_checkpoint
+    from kartrl.train import load_policy, train
 
-    overrides = [f"train.total_steps={args.steps}", f"train.seed={args.seed}", *args.overrides]
+    overrides = [
+        "env.kind=carracing",
+        f"train.total_steps={args.steps}",
+        f"train.seed={args.seed}",
+        f"train.checkpoint_every={args.checkpoint_every}",
+        *args.overrides,
+    ]
     cfg = build_config(args.preset, overrides)
     result: dict[str, Any] = {"preset": args.preset, "env": "carracing"}
     if args.checkpoint:
@@ -133,13 +149,26 @@ def main() -> None:
     else:
         deadline = time.monotonic() + 60 * args.minutes if args.minutes else None
         started = time.monotonic()
+        run_dir = args.run_dir or time.strftime(f"runs/carracing-{args.preset}-%Y%m%d-%H%M%S")
+        run = RunStore.create(run_dir, cfg)
         trained = train(
             cfg,
             carracing_factory(cfg, seed=args.seed),
             progress=PrintProgress(),
+            run=run,
             stop=(lambda: time.monotonic() > deadline) if deadline else None,
         )
-        policy = RecurrentPolicy(trained.learner.online)
+        best = None if args.final else run.best_checkpoint()
+        chosen = best or trained.checkpoint
+        policy = load_policy(chosen)
+        result.update(
+            run=str(run_dir),
+            checkpoint=str(chosen),
+            checkpoint_step=load_checkpoint(chosen).step,
+            selection=f"best of the {cfg.train.eval_episodes}-episode greedy evaluations"
+            if best
+            else "last checkpoint",
+        )
         result.update(
             train_steps=trained.steps,
             train_episodes=trained.episodes,

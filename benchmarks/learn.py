@@ -2,7 +2,9 @@
 
 Trains the ``cpu`` preset (or any preset, with ``--set`` overrides) on one track with kartrl's
 own training loop, and prints at the end: the episode and wall time of the first finished race,
-and the 10-race result (mean race time over finished races, DNFs) of the final checkpoint.
+and the 10-race result (mean race time over finished races, DNFs, start jitter from seeds 0-9)
+of the best checkpoint by the training's own greedy evaluations (``checkpoints/best``, seeds
+1000+, so the races here are not the data it was picked on) and of the final checkpoint.
 
     python benchmarks/learn.py --track farm [--steps 400000] [--set train.n_step=3 ...]
 """
@@ -56,7 +58,15 @@ def main() -> None:
     progress = FirstFinish()
     result = train(cfg, make_env_factory(cfg), progress=progress, run=RunStore.create(run_dir, cfg))
     wall = time.monotonic() - progress.started
-    summary = race(DRQNAgent(run_dir), args.track, episodes=args.races)
+    store = RunStore.open(run_dir)
+    chosen = {"final": result.checkpoint}
+    if store.best_checkpoint() is not None:
+        chosen["best"] = store.best_checkpoint()
+    results = {}
+    for name, path in chosen.items():
+        summary = race(DRQNAgent(str(path)), args.track, episodes=args.races)
+        results[name] = {"checkpoint": path.name, "finished": len(summary.finished_times),
+                         "mean_race_time": summary.mean_time, "dnf": summary.dnf}  # fmt: skip
     report = {
         "run": run_dir,
         "track": args.track,
@@ -67,9 +77,7 @@ def main() -> None:
         "train_wall_s": round(wall, 1),
         "first_finished_race": progress.first,
         "races": args.races,
-        "finished": len(summary.finished_times),
-        "mean_race_time": summary.mean_time,
-        "dnf": summary.dnf,
+        **results,
     }
     print(json.dumps(report, indent=2))
 
