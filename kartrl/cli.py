@@ -194,8 +194,12 @@ def train(
     )
     if result.stopped:
         console.print(f"continue it: kartrl train --resume {folder}")
+    best = store.best_checkpoint()
+    target = f"{folder}/checkpoints/best" if best is not None else folder
+    if best is not None:
+        console.print(f"best by its greedy evaluations: {best.name}")
     console.print(
-        f"race it: kartrl race --agent drqn --track {cfg.env.track} --checkpoint {folder}"
+        f"race it: kartrl race --agent drqn --track {cfg.env.track} --checkpoint {target}"
     )
 
 

@@ -204,3 +204,17 @@ def test_shipped_drqn_model_loads_and_races_one_lap():
     assert result.exit_code == 0, result.output
     (summary,) = json.loads(result.output)
     assert summary["agent"] == "drqn" and summary["races"][0]["landmarks"] > 0
+
+
+def test_train_with_evaluations_names_the_best_checkpoint_and_race_takes_it(tmp_path):
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "120",
+                                 "--checkpoint-every", "60", "--run-dir", str(run),
+                                 "--set", "train.eval_episodes=1"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "best by its greedy evaluations: step_" in result.output
+    best = run / "checkpoints" / "best"
+    assert f"--checkpoint{best}" in "".join(result.output.split())  # rich wraps long paths
+    result = runner.invoke(app, ["race", "--agent", "drqn", "--checkpoint", str(best),
+                                 "--episodes", "1", "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output

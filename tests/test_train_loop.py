@@ -13,6 +13,7 @@ from kartrl.config import build_config
 from kartrl.model import build_model
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, load_checkpoint
+from kartrl.runs.summary import summarize_run
 from kartrl.train import RecurrentPolicy, make_env_factory, train
 from kartrl.train.validation import best_row, greedy_evaluation
 
@@ -158,6 +159,7 @@ def test_checkpoints_are_raced_greedily_and_the_best_is_named(tmp_path):
     assert store.best_checkpoint() == store.checkpoint_path(best_step)
     pointer = tmp_path / "a" / "checkpoints" / "best"
     assert load_checkpoint(pointer).step == best_step
+    assert summarize_run(tmp_path / "a")["best_checkpoint"] == f"step_{best_step:08d}.h5"
     assert RunStore.open(tmp_path / "b").best_checkpoint() is None
 
 
