@@ -147,7 +147,8 @@ def train(
             return None
         row = None
         if evaluate and t.eval_episodes > 0:
-            eval_env = eval_env or env_factory()
+            if eval_env is None:
+                eval_env = env_factory()
             row = greedy_evaluation(learner.online, eval_env, t.eval_episodes, t.eval_seed, step)
             run.append_evaluation(row)
             progress.message(
