@@ -36,23 +36,17 @@ def atomic_h5(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    try:
-        with h5py.File(tmp, "w") as f:
-            from kartrl import __version__
+    with _moved_into_place(tmp, path), h5py.File(tmp, "w") as f:
+        from kartrl import __version__
 
-            f.attrs["kind"] = kind
-            f.attrs["schema_version"] = int(schema_version)
-            f.attrs["kartrl_version"] = __version__
-            if config is not None:
-                f.attrs["config"] = json.dumps(config.to_dict())
-            yield f
-            f.attrs["complete"] = True
-            f.flush()
-            os.fsync(f.id.get_vfd_handle())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        f.attrs["kind"] = kind
+        f.attrs["schema_version"] = int(schema_version)
+        f.attrs["kartrl_version"] = __version__
+        if config is not None:
+            f.attrs["config"] = json.dumps(config.to_dict())
+        yield f
+        f.attrs["complete"] = True
+        _sync(f)
 
 
 def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
@@ -70,12 +64,24 @@ def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
         if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)
         shutil.copyfile(path, tmp)
-        try:
-            with h5py.File(tmp, "a") as f:
-                edit(f)
-                f.flush()
-                os.fsync(f.id.get_vfd_handle())
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+        with _moved_into_place(tmp, path), h5py.File(tmp, "a") as f:
+            edit(f)
+            _sync(f)
+
+
+@contextmanager
+def _moved_into_place(tmp: Path, path: Path) -> Iterator[None]:
+    """Rename ``tmp`` over ``path`` when the block (which writes and closes ``tmp``) succeeds;
+    remove ``tmp`` when it fails."""
+    try:
+        yield
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _sync(f: h5py.File) -> None:
+    """Flush an open HDF5 file and sync it to disk."""
+    f.flush()
+    os.fsync(f.id.get_vfd_handle())

@@ -223,10 +223,7 @@ class RunStore:
         path = save_checkpoint(
             self.checkpoint_path(step), step=step, replay_snapshot=snapshot, **payload
         )
-        pointer = self.checkpoint_dir / "latest"
-        tmp = pointer.with_name("latest.tmp")
-        tmp.write_text(path.name + "\n")
-        os.replace(tmp, pointer)
+        self._write_pointer("latest", path)
         if snapshot is not None:
             for old in self.snapshot_dir.glob("replay_*.h5"):
                 if old.name != snapshot:
@@ -235,13 +232,16 @@ class RunStore:
 
     def set_best(self, checkpoint: Path | None) -> None:
         """Point ``checkpoints/best`` at ``checkpoint`` (``None``: remove the pointer)."""
-        pointer = self.checkpoint_dir / "best"
         if checkpoint is None:
-            pointer.unlink(missing_ok=True)
-            return
-        tmp = pointer.with_name("best.tmp")
+            (self.checkpoint_dir / "best").unlink(missing_ok=True)
+        else:
+            self._write_pointer("best", checkpoint)
+
+    def _write_pointer(self, name: str, checkpoint: Path) -> None:
+        """Atomically write the text file ``checkpoints/<name>`` naming ``checkpoint``."""
+        tmp = self.checkpoint_dir / f"{name}.tmp"
         tmp.write_text(Path(checkpoint).name + "\n")
-        os.replace(tmp, pointer)
+        os.replace(tmp, self.checkpoint_dir / name)
 
     def best_checkpoint(self) -> Path | None:
         """The checkpoint ``checkpoints/best`` names (see :mod:`kartrl.train.validation`)."""
