@@ -173,6 +173,10 @@ class TrainConfig:
             picture of the start/finish line.
         reward_clip: clip each step's reward to ``[-reward_clip, reward_clip]`` before it goes
             into the replay (``0``: no clipping, the paper). Episode rows keep the env's reward.
+        stall_seconds: (``kart`` only) cut a training episode off as stalled after this many
+            game seconds without a new landmark (``0``: the env's own rule, 10 s). A shorter
+            cut-off ends a crash against a wall within a few agent steps, so its cost is not
+            discounted away. Evaluations and races always use the env's own rule.
         grad_clip: max global gradient norm (``0`` disables clipping).
         target_update_every: copy Q to Q' every this many ``target_update_unit``.
         target_update_unit: ``episodes`` (paper) or ``updates``.
@@ -204,6 +208,7 @@ class TrainConfig:
     stall_is_terminal: bool = True
     finish_is_terminal: bool = True
     reward_clip: float = 0.0
+    stall_seconds: float = 0.0
     grad_clip: float = 10.0
     target_update_every: int = 10
     target_update_unit: str = "episodes"
@@ -266,6 +271,10 @@ class Config:
             raise ValueError(f"train.eval_episodes={t.eval_episodes} must be >= 0 (0: none)")
         if t.reward_clip < 0:
             raise ValueError(f"train.reward_clip={t.reward_clip} must be >= 0 (0: no clipping)")
+        if t.stall_seconds < 0:
+            raise ValueError(f"train.stall_seconds={t.stall_seconds} must be >= 0 (0: the env's)")
+        if t.stall_seconds > 0 and self.env.kind != "kart":
+            raise ValueError("train.stall_seconds is for the built-in simulator (env.kind=kart)")
         if t.batch_size < 1 or t.train_every < 1 or t.target_update_every < 1:
             raise ValueError("train.batch_size, train_every, target_update_every must be >= 1")
 

@@ -139,6 +139,29 @@ def test_trains_on_the_built_in_simulator():
     assert result.steps == 120 and result.episodes >= 3 and result.updates > 0
 
 
+def test_a_training_stall_cut_off_reaches_the_training_env_only(tmp_path):
+    pytest.importorskip("kartrl.envs.sim.kart_env")
+    sets = ["train.total_steps=150", "train.checkpoint_every=150", "train.eval_episodes=1",
+            "train.stall_seconds=0.5", "env.max_episode_steps=400"]  # fmt: skip
+    cfg = build_config("tiny", sets)
+    base = make_env_factory(cfg)
+    made = []
+
+    def factory(**extra):
+        env = base(**extra)
+        made.append((extra, env.unwrapped.stall_frames))
+        return env
+
+    result = train(cfg, factory, run=RunStore.create(tmp_path / "run", cfg))
+    # training env: 0.5 s = 15 frames = 4 agent steps without a landmark ends an episode;
+    # the evaluation env keeps the simulator's 10 s
+    assert made == [({"stall_seconds": 0.5}, 15), ({}, 300)]
+    lengths = RunStore.open(tmp_path / "run").read_table("episodes")["length"]
+    assert result.episodes >= 10 and lengths.max() < 150
+    with pytest.raises(ValueError, match="built-in simulator"):
+        build_config("tiny", ["train.stall_seconds=3", "env.kind=carracing"])
+
+
 def test_checkpoints_are_raced_greedily_and_the_best_is_named(tmp_path):
     base = ["train.total_steps=240", "train.checkpoint_every=100"]
     plain = build_config("tiny", base)

@@ -42,7 +42,7 @@ from kartrl.train.validation import best_row, greedy_evaluation, rank
 
 __all__ = ["TrainResult", "train", "make_env_factory", "seed_everything"]
 
-EnvFactory = Callable[[], gym.Env]
+EnvFactory = Callable[..., gym.Env]
 
 
 @dataclass
@@ -59,7 +59,8 @@ class TrainResult:
 
 def make_env_factory(cfg: Config, render_mode: str | None = None, **env_kwargs: Any) -> EnvFactory:
     """A factory for the env of the config's env section (any kind, see
-    :func:`kartrl.envs.adapters.make_agent_env`); ``env_kwargs`` add to ``cfg.env.kwargs``."""
+    :func:`kartrl.envs.adapters.make_agent_env`); ``env_kwargs`` add to ``cfg.env.kwargs``, and
+    keyword arguments given to the factory add to both (``factory(stall_seconds=3)``)."""
     from kartrl.envs.adapters import make_agent_env, parse_env_kwargs
 
     kwargs = parse_env_kwargs(cfg.env.kwargs)  # fail at once on bad text
@@ -67,7 +68,7 @@ def make_env_factory(cfg: Config, render_mode: str | None = None, **env_kwargs: 
         kwargs = {"start_jitter": cfg.env.start_jitter, **kwargs}
     kwargs.update(env_kwargs)
 
-    def factory() -> gym.Env:
+    def factory(**extra: Any) -> gym.Env:
         env = make_agent_env(
             cfg.env.kind,
             track=cfg.env.track,
@@ -77,7 +78,7 @@ def make_env_factory(cfg: Config, render_mode: str | None = None, **env_kwargs: 
             action_set=cfg.env.action_set,
             seed=cfg.train.seed,
             render_mode=render_mode,
-            env_kwargs=kwargs,
+            env_kwargs={**kwargs, **extra},
         )
         if cfg.env.max_episode_steps is not None:
             env = gym.wrappers.TimeLimit(env, cfg.env.max_episode_steps)
@@ -105,8 +106,10 @@ def train(
 
     Args:
         cfg: full configuration.
-        env_factory: zero-argument callable returning a Gymnasium env with ``(H, W)`` uint8
-            observations matching ``cfg.env`` and a ``Discrete`` action space.
+        env_factory: callable returning a Gymnasium env with ``(H, W)`` uint8 observations
+            matching ``cfg.env`` and a ``Discrete`` action space. It is called without
+            arguments, except for the training env with ``train.stall_seconds > 0``
+            (``env_factory(stall_seconds=...)``); the evaluation env always gets none.
         progress: receives episode rows, update rows, status and messages.
         run: run folder to write tables and checkpoints to (``None``: nothing is written).
         stop: stop flag (``threading.Event`` or callable); checked after every env step.
@@ -125,7 +128,7 @@ def train(
     rng = seed_everything(t.seed)
 
     # --- build: env, learner (online + target nets), replay, actor -------------------------
-    env = env_factory()
+    env = env_factory(stall_seconds=t.stall_seconds) if t.stall_seconds > 0 else env_factory()
     if not isinstance(env.action_space, gym.spaces.Discrete):
         raise ValueError(f"need a Discrete action space, got {env.action_space}")
     n_actions = int(env.action_space.n)
