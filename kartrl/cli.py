@@ -129,12 +129,20 @@ def train(
         str,
         typer.Option(help="drqn (the paper's RL agent) or supervised (NeuralKart-style + DAgger)."),
     ] = "drqn",
+    init_from: Annotated[
+        str | None,
+        typer.Option(
+            help="Start from this checkpoint's network (a file, a run folder, or "
+            "RUN/checkpoints/best); replay, optimiser and epsilon start fresh."
+        ),
+    ] = None,
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
     import time
 
     if algo == "supervised":
-        if any(v is not None for v in (steps, device, checkpoint_every, resume, env, env_kwargs)):
+        given = (steps, device, checkpoint_every, resume, env, env_kwargs, init_from)
+        if any(v is not None for v in given):
             raise fail("--algo supervised takes --track, --preset, --seed, --run-dir and --set")
         return _train_supervised(track or "farm", preset or "cpu", seed, run_dir, overrides)
     if algo != "drqn":
@@ -142,7 +150,7 @@ def train(
 
     with user_errors():
         from kartrl.config import apply_overrides, build_config
-        from kartrl.runs import RunStore
+        from kartrl.runs import RunStore, load_checkpoint, resolve_checkpoint
         from kartrl.train import make_env_factory
         from kartrl.train.learner import resolve_device
 
@@ -154,7 +162,7 @@ def train(
         if device is not None:
             changes.append(f"train.device={device}")
         if resume is not None:
-            given = (track, preset, seed, run_dir, env, env_kwargs)
+            given = (track, preset, seed, run_dir, env, env_kwargs, init_from)
             if any(v is not None for v in given) or overrides:
                 raise fail(
                     "--resume continues a run with its own config: only --steps, "
@@ -180,7 +188,11 @@ def train(
             if env_kwargs:
                 parse_env_kwargs(env_kwargs)
                 sets.append(f"env.kwargs={env_kwargs}")
+            if init_from is not None:  # record the file itself, not a pointer that moves on
+                sets.append(f"train.init_from={resolve_checkpoint(init_from)}")
             cfg = build_config(preset, sets)
+            if cfg.train.init_from:
+                load_checkpoint(cfg.train.init_from, expect=cfg)  # a bad file fails here
             make_env_factory(cfg)().close()  # a missing adapter or bad kwargs fail here, not later
             resolve_device(cfg.train.device)  # fail before creating a run folder
             name = track if env == "kart" else env.replace(":", "-").replace("/", "-")

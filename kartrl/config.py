@@ -188,6 +188,9 @@ class TrainConfig:
             to the run's ``evaluations`` table and ``checkpoints/best`` names the best
             checkpoint (see :mod:`kartrl.train.validation`).
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
+        init_from: a checkpoint file whose online network starts this run (``""``: random
+            weights); the target network starts as its copy. Replay, optimiser, exploration
+            schedule and counters start fresh. The network sections must match.
         device: ``cpu``, ``cuda`` or ``auto``.
         seed: seed for torch, numpy and the env.
         torch_threads: torch intra-op threads (``0``: leave torch's default).
@@ -218,6 +221,7 @@ class TrainConfig:
     checkpoint_every: int = 50_000
     eval_episodes: int = 0
     eval_seed: int = 1000
+    init_from: str = ""
     device: str = "auto"
     seed: int = 0
     torch_threads: int = 0

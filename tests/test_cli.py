@@ -99,6 +99,39 @@ def test_train_bad_input_leaves_no_run_behind(tmp_path):
         assert not run.exists()
 
 
+def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
+    import torch
+
+    from kartrl.runs import RunStore, load_checkpoint
+
+    source = tmp_path / "source"
+    tiny = ["train", "--preset", "tiny", "--steps", "80"]
+    sets = ["--set", "train.learning_starts=40"]
+    assert runner.invoke(app, [*tiny, "--run-dir", str(source), *sets]).exit_code == 0
+    warm = tmp_path / "warm"
+    pointer = str(source / "checkpoints" / "latest")
+    # no update within 30 steps: the new run's network is still the source's
+    result = runner.invoke(app, [*tiny[:3], "--steps", "30", "--run-dir", str(warm),
+                                 "--init-from", pointer])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    src, new = load_checkpoint(source), load_checkpoint(warm)
+    assert new.counters["updates"] == 0 and new.config.train.init_from == str(src.path)
+    a, b = src.model.state_dict(), new.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert all(torch.equal(a[k], new.target_state[k]) for k in a)
+    assert RunStore.open(warm).config.train.init_from == str(src.path)
+
+    cases = [
+        ["--init-from", str(tmp_path / "missing.h5")],
+        ["--init-from", pointer, "--set", "model.lstm_hidden=8"],  # another architecture
+    ]
+    for i, extra in enumerate(cases):
+        run = tmp_path / f"bad{i}"
+        result = runner.invoke(app, [*tiny, "--run-dir", str(run), *extra])
+        assert result.exit_code == 2, (extra, result.output)
+        assert len(result.output.strip().splitlines()) == 1 and not run.exists()
+
+
 def test_train_refuses_an_existing_run_and_leaves_it_untouched(tmp_path):
     run = tmp_path / "run"
     assert (

@@ -34,7 +34,7 @@ import torch
 from kartrl.config import Config
 from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.replay import SequenceReplay
-from kartrl.runs import RunStore
+from kartrl.runs import RunStore, load_checkpoint
 from kartrl.train.actor import Actor
 from kartrl.train.learner import Learner
 from kartrl.train.schedules import beta_schedule, epsilon_schedule
@@ -197,6 +197,16 @@ def train(
         best = best_row(run.read_table("evaluations"), t.eval_episodes, t.eval_seed, start)
         run.set_best(run.checkpoint_path(best["step"]) if best is not None else None)
     else:
+        if t.init_from:
+            warm = load_checkpoint(t.init_from, expect=cfg)
+            if warm.n_actions != n_actions:
+                raise ValueError(
+                    f"train.init_from={t.init_from}: {warm.n_actions} actions, the env has "
+                    f"{n_actions}"
+                )
+            learner.online.load_state_dict(warm.model.state_dict())
+            learner.sync_target()
+            progress.message(f"network from {t.init_from} (step {warm.step:,})")
         actor.reset(seed=t.seed)
     progress.start(t.total_steps)
     if resume:
