@@ -189,8 +189,10 @@ class TrainConfig:
             checkpoint (see :mod:`kartrl.train.validation`).
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         init_from: a checkpoint file whose online network starts this run (``""``: random
-            weights); the target network starts as its copy. Replay, optimiser, exploration
-            schedule and counters start fresh. The network sections must match.
+            weights); the target network starts as its copy, and the optimiser keeps the
+            checkpoint's moments (same ``train.optimizer``) with this config's step size.
+            Replay, exploration schedule and counters start fresh. The network sections must
+            match.
         device: ``cpu``, ``cuda`` or ``auto``.
         seed: seed for torch, numpy and the env.
         torch_threads: torch intra-op threads (``0``: leave torch's default).

@@ -112,13 +112,17 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
     pointer = str(source / "checkpoints" / "latest")
     # no update within 30 steps: the new run's network is still the source's
     result = runner.invoke(app, [*tiny[:3], "--steps", "30", "--run-dir", str(warm),
-                                 "--init-from", pointer])  # fmt: skip
+                                 "--init-from", pointer, "--set", "train.lr=1e-3"])  # fmt: skip
     assert result.exit_code == 0, result.output
     src, new = load_checkpoint(source), load_checkpoint(warm)
     assert new.counters["updates"] == 0 and new.config.train.init_from == str(src.path)
     a, b = src.model.state_dict(), new.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert all(torch.equal(a[k], new.target_state[k]) for k in a)
+    moments = [(s["square_avg"], new.optimizer_state["state"][i]["square_avg"])
+               for i, s in src.optimizer_state["state"].items()]  # fmt: skip
+    assert moments and all(torch.equal(x, y) for x, y in moments)
+    assert new.optimizer_state["param_groups"][0]["lr"] == 1e-3  # this run's step size
     assert RunStore.open(warm).config.train.init_from == str(src.path)
 
     cases = [

@@ -206,6 +206,12 @@ def train(
                 )
             learner.online.load_state_dict(warm.model.state_dict())
             learner.sync_target()
+            if warm.optimizer_state is not None and warm.config.train.optimizer == t.optimizer:
+                # keep its moments, not its hyperparameters: a fresh RMSProp's first steps are
+                # several times train.lr on every weight, enough to undo a trained network
+                groups = learner.optimizer.state_dict()["param_groups"]
+                state = {"state": warm.optimizer_state["state"], "param_groups": groups}
+                learner.optimizer.load_state_dict(state)
             progress.message(f"network from {t.init_from} (step {warm.step:,})")
         actor.reset(seed=t.seed)
     progress.start(t.total_steps)
