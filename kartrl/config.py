@@ -189,10 +189,11 @@ class TrainConfig:
             checkpoint (see :mod:`kartrl.train.validation`).
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         init_from: a checkpoint file whose online network starts this run (``""``: random
-            weights); the target network starts as its copy, and the optimiser keeps the
-            checkpoint's moments (same ``train.optimizer``) with this config's step size.
-            Replay, exploration schedule and counters start fresh. The network sections must
-            match.
+            weights); the target network starts as its copy. Replay, optimiser, exploration
+            schedule and counters start fresh. The network sections must match.
+        init_optimizer: with ``init_from``, also take the checkpoint's optimiser moments (same
+            ``train.optimizer``; this config's step size and other settings). A fresh RMSProp's
+            first steps are several times ``train.lr`` on every weight.
         device: ``cpu``, ``cuda`` or ``auto``.
         seed: seed for torch, numpy and the env.
         torch_threads: torch intra-op threads (``0``: leave torch's default).
@@ -224,6 +225,7 @@ class TrainConfig:
     eval_episodes: int = 0
     eval_seed: int = 1000
     init_from: str = ""
+    init_optimizer: bool = False
     device: str = "auto"
     seed: int = 0
     torch_threads: int = 0

@@ -112,7 +112,8 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
     pointer = str(source / "checkpoints" / "latest")
     # no update within 30 steps: the new run's network is still the source's
     result = runner.invoke(app, [*tiny[:3], "--steps", "30", "--run-dir", str(warm),
-                                 "--init-from", pointer, "--set", "train.lr=1e-3"])  # fmt: skip
+                                 "--init-from", pointer, "--set", "train.lr=1e-3",
+                                 "--set", "train.init_optimizer=true"])  # fmt: skip
     assert result.exit_code == 0, result.output
     src, new = load_checkpoint(source), load_checkpoint(warm)
     assert new.counters["updates"] == 0 and new.config.train.init_from == str(src.path)
@@ -124,6 +125,10 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
     assert moments and all(torch.equal(x, y) for x, y in moments)
     assert new.optimizer_state["param_groups"][0]["lr"] == 1e-3  # this run's step size
     assert RunStore.open(warm).config.train.init_from == str(src.path)
+    cold = tmp_path / "cold"  # by default the optimiser starts fresh
+    args = [*tiny[:3], "--steps", "30", "--run-dir", str(cold), "--init-from", pointer]
+    assert runner.invoke(app, args).exit_code == 0
+    assert load_checkpoint(cold).optimizer_state["state"] == {}
 
     cases = [
         ["--init-from", str(tmp_path / "missing.h5")],

@@ -206,9 +206,11 @@ def train(
                 )
             learner.online.load_state_dict(warm.model.state_dict())
             learner.sync_target()
-            if warm.optimizer_state is not None and warm.config.train.optimizer == t.optimizer:
-                # keep its moments, not its hyperparameters: a fresh RMSProp's first steps are
-                # several times train.lr on every weight, enough to undo a trained network
+            if t.init_optimizer:  # its moments, with this run's hyperparameters
+                if warm.optimizer_state is None or warm.config.train.optimizer != t.optimizer:
+                    raise ValueError(
+                        f"train.init_optimizer: {t.init_from} has no {t.optimizer} state"
+                    )
                 groups = learner.optimizer.state_dict()["param_groups"]
                 state = {"state": warm.optimizer_state["state"], "param_groups": groups}
                 learner.optimizer.load_state_dict(state)
