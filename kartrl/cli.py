@@ -150,9 +150,10 @@ def train(
 
     with user_errors():
         from kartrl.config import apply_overrides, build_config
-        from kartrl.runs import RunStore, load_checkpoint, resolve_checkpoint
+        from kartrl.runs import RunStore, resolve_checkpoint
         from kartrl.train import make_env_factory
         from kartrl.train.learner import resolve_device
+        from kartrl.train.loop import load_warm_start
 
         changes = []
         if steps is not None:
@@ -191,9 +192,11 @@ def train(
             if init_from is not None:  # record the file itself, not a pointer that moves on
                 sets.append(f"train.init_from={resolve_checkpoint(init_from)}")
             cfg = build_config(preset, sets)
-            if cfg.train.init_from:
-                load_checkpoint(cfg.train.init_from, expect=cfg)  # a bad file fails here
-            make_env_factory(cfg)().close()  # a missing adapter or bad kwargs fail here, not later
+            probe = make_env_factory(cfg)()  # a missing adapter or bad kwargs fail here, not later
+            n_actions = getattr(probe.action_space, "n", None)
+            probe.close()
+            if cfg.train.init_from and n_actions is not None:
+                load_warm_start(cfg, int(n_actions))  # so does a checkpoint that does not fit
             resolve_device(cfg.train.device)  # fail before creating a run folder
             name = track if env == "kart" else env.replace(":", "-").replace("/", "-")
             folder = run_dir or f"runs/{name}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}"

@@ -133,6 +133,8 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
     cases = [
         ["--init-from", str(tmp_path / "missing.h5")],
         ["--init-from", pointer, "--set", "model.lstm_hidden=8"],  # another architecture
+        ["--init-from", pointer, "--set", "env.action_set=fine"],  # 11 actions, not 5
+        ["--init-from", str(cold), "--set", "train.init_optimizer=true"],  # no moments yet
     ]
     for i, extra in enumerate(cases):
         run = tmp_path / f"bad{i}"

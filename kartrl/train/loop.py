@@ -34,13 +34,13 @@ import torch
 from kartrl.config import Config
 from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.replay import SequenceReplay
-from kartrl.runs import RunStore, load_checkpoint
+from kartrl.runs import Checkpoint, RunStore, load_checkpoint
 from kartrl.train.actor import Actor
 from kartrl.train.learner import Learner
 from kartrl.train.schedules import beta_schedule, epsilon_schedule
 from kartrl.train.validation import best_row, greedy_evaluation, rank
 
-__all__ = ["TrainResult", "train", "make_env_factory", "seed_everything"]
+__all__ = ["TrainResult", "train", "make_env_factory", "load_warm_start", "seed_everything"]
 
 EnvFactory = Callable[..., gym.Env]
 
@@ -85,6 +85,22 @@ def make_env_factory(cfg: Config, render_mode: str | None = None, **env_kwargs: 
         return env
 
     return factory
+
+
+def load_warm_start(cfg: Config, n_actions: int) -> Checkpoint:
+    """The checkpoint named by ``train.init_from``, checked against the config's network, the
+    env's ``n_actions`` and, with ``train.init_optimizer``, its optimiser; a mismatch raises
+    :class:`ValueError` (a bad file :class:`~kartrl.runs.RunError`)."""
+    t = cfg.train
+    warm = load_checkpoint(t.init_from, expect=cfg)
+    if warm.n_actions != n_actions:
+        raise ValueError(
+            f"train.init_from={t.init_from}: {warm.n_actions} actions, the env has {n_actions}"
+        )
+    moments = (warm.optimizer_state or {}).get("state")
+    if t.init_optimizer and (not moments or warm.config.train.optimizer != t.optimizer):
+        raise ValueError(f"train.init_optimizer: {t.init_from} has no {t.optimizer} moments")
+    return warm
 
 
 def seed_everything(seed: int) -> np.random.Generator:
@@ -198,19 +214,10 @@ def train(
         run.set_best(run.checkpoint_path(best["step"]) if best is not None else None)
     else:
         if t.init_from:
-            warm = load_checkpoint(t.init_from, expect=cfg)
-            if warm.n_actions != n_actions:
-                raise ValueError(
-                    f"train.init_from={t.init_from}: {warm.n_actions} actions, the env has "
-                    f"{n_actions}"
-                )
+            warm = load_warm_start(cfg, n_actions)
             learner.online.load_state_dict(warm.model.state_dict())
             learner.sync_target()
             if t.init_optimizer:  # its moments, with this run's hyperparameters
-                if warm.optimizer_state is None or warm.config.train.optimizer != t.optimizer:
-                    raise ValueError(
-                        f"train.init_optimizer: {t.init_from} has no {t.optimizer} state"
-                    )
                 groups = learner.optimizer.state_dict()["param_groups"]
                 state = {"state": warm.optimizer_state["state"], "param_groups": groups}
                 learner.optimizer.load_state_dict(state)
