@@ -132,7 +132,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from kartrl.runs import RunStore, load_checkpoint
-    from kartrl.train import load_policy, train
+    from kartrl.train import RecurrentPolicy, load_policy, train
 
     overrides = [
         "env.kind=carracing",
@@ -160,11 +160,12 @@ def main() -> None:
         )
         best = None if args.final else run.best_checkpoint()
         chosen = best or trained.checkpoint
-        policy = load_policy(chosen)
+        ckpt = load_checkpoint(chosen)
+        policy = RecurrentPolicy(ckpt.model)
         result.update(
             run=str(run_dir),
             checkpoint=str(chosen),
-            checkpoint_step=load_checkpoint(chosen).step,
+            checkpoint_step=ckpt.step,
             selection=f"best of the {cfg.train.eval_episodes}-episode greedy evaluations"
             if best
             else "last checkpoint",

@@ -60,8 +60,9 @@ def main() -> None:
     wall = time.monotonic() - progress.started
     store = RunStore.open(run_dir)
     chosen = {"final": result.checkpoint}
-    if store.best_checkpoint() is not None:
-        chosen["best"] = store.best_checkpoint()
+    best = store.best_checkpoint()
+    if best is not None:
+        chosen["best"] = best
     results = {}
     for name, path in chosen.items():
         summary = race(DRQNAgent(str(path)), args.track, episodes=args.races)

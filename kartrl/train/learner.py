@@ -214,6 +214,18 @@ class Learner:
             abs_td=delta.abs().cpu().numpy(),
         )
 
+    def start_from(self, model_state: dict, optimizer_state: dict | None = None) -> None:
+        """Begin from a trained network: Q gets ``model_state`` and Q' a copy of it. With
+        ``optimizer_state``, the optimiser takes its per-weight moments but keeps its own
+        hyperparameters (step size included)."""
+        self.online.load_state_dict(model_state)
+        self.sync_target()
+        if optimizer_state is not None:
+            groups = self.optimizer.state_dict()["param_groups"]
+            self.optimizer.load_state_dict(
+                {"state": optimizer_state["state"], "param_groups": groups}
+            )
+
     def counters(self) -> dict[str, int]:
         """Plain counters for checkpoints."""
         return {

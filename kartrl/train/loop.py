@@ -215,12 +215,8 @@ def train(
     else:
         if t.init_from:
             warm = load_warm_start(cfg, n_actions)
-            learner.online.load_state_dict(warm.model.state_dict())
-            learner.sync_target()
-            if t.init_optimizer:  # its moments, with this run's hyperparameters
-                groups = learner.optimizer.state_dict()["param_groups"]
-                state = {"state": warm.optimizer_state["state"], "param_groups": groups}
-                learner.optimizer.load_state_dict(state)
+            moments = warm.optimizer_state if t.init_optimizer else None
+            learner.start_from(warm.model.state_dict(), moments)
             progress.message(f"network from {t.init_from} (step {warm.step:,})")
         actor.reset(seed=t.seed)
     progress.start(t.total_steps)
