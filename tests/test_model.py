@@ -1,14 +1,29 @@
-"""DRQN shapes, heads, gradients and the one-frame actor step."""
+"""DRQN shapes, heads, gradients, the one-frame actor step, and checkpoints from before heads
+were modules."""
 
 from __future__ import annotations
 
+import copy
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import torch
+from torch import nn
 
 from kartrl.config import ModelConfig, preset
-from kartrl.model import DRQN, conv_shapes
+from kartrl.model import DRQN, HEADS, Head, conv_shapes
+from kartrl.runs import load_checkpoint
 
 PAPER = (32, 64, 128, 256)
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def seeded_frames(shape: tuple[int, int], steps: int) -> torch.Tensor:
+    """``(1, steps, H, W)`` uint8 frames from a fixed torch generator."""
+    g = torch.Generator().manual_seed(0)
+    return torch.randint(0, 256, (1, steps, *shape), dtype=torch.uint8, generator=g)
 
 
 @pytest.mark.parametrize(
@@ -81,7 +96,7 @@ def test_dueling_head_subtracts_the_mean_advantage():
     q, _ = model(obs)
     feats = model.features(obs.flatten(0, 1)).view(2, 3, -1)
     out, _ = model.lstm(feats)
-    assert torch.allclose(q.mean(-1, keepdim=True), model.value(out), atol=1e-5)
+    assert torch.allclose(q.mean(-1, keepdim=True), model.head.value(out), atol=1e-5)
 
 
 def test_stepping_frame_by_frame_matches_the_sequence_forward():
@@ -115,3 +130,129 @@ def test_memoryless_variant_ignores_the_past():
     b = a.clone()
     b[:, :3] = 0  # different history, same last frame
     assert torch.allclose(model(a)[0][:, -1], model(b)[0][:, -1], atol=1e-6)
+
+
+# Q of the shipped models on seeded_frames(obs shape, 6), computed before heads were modules.
+# The files store the head at the top level (value.weight, ...); every shipped DRQN has the plain
+# head, the only head kind in models/ (paper and dueling are covered by the tests below).
+SHIPPED_Q = {
+    "drqn-farm.h5": (
+        [0.6878862977027893, 0.5703878998756409, 0.501223623752594, 0.5666019320487976,
+         0.6039978861808777],
+        [1.1159508228302002, 0.9402650594711304, 0.9816935658454895, 0.8833941221237183,
+         0.9782402515411377],
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED_Q))
+def test_shipped_model_with_legacy_keys_gives_the_q_values_it_always_gave(name):
+    ckpt = load_checkpoint(MODELS / name)  # loads strictly
+    assert ckpt.config.model.head == "plain"
+    q, _ = ckpt.model(seeded_frames(ckpt.config.obs_shape, 6))
+    first, last = SHIPPED_Q[name]
+    assert torch.allclose(q[0, 0], torch.tensor(first), rtol=0, atol=1e-6)
+    assert torch.allclose(q[0, 5], torch.tensor(last), rtol=0, atol=1e-6)
+
+
+# Q at the last of seeded_frames((36, 36), 4) of a tiny-preset DRQN with 5 actions built right
+# after torch.manual_seed(0), in eval mode, computed before heads were modules: the layers are
+# created in the same order (so the same initial weights) and compute the same Q.
+FRESH_Q = {
+    "paper": [-0.02802932634949684, 0.030935024842619896, 0.018452225252985954,
+              0.04639367386698723, -0.024410849437117577],
+    "plain": [-0.119407519698143, 0.18354913592338562, 0.0729694813489914, 0.21494822204113007,
+              -0.1906907707452774],
+    "dueling": [-0.29414859414100647, -0.2831606864929199, -0.28951573371887207,
+                -0.0490742065012455, -0.22210566699504852],
+}  # fmt: skip
+
+
+def tiny_model(head: str, seed: int = 0) -> DRQN:
+    cfg = preset("tiny").model
+    cfg.head = head
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return DRQN((36, 36), 5, cfg).eval()
+
+
+@pytest.mark.parametrize("head", sorted(FRESH_Q))
+def test_heads_initialise_and_compute_as_they_always_did(head):
+    q, _ = tiny_model(head)(seeded_frames((36, 36), 4))
+    assert torch.allclose(q[0, -1], torch.tensor(FRESH_Q[head]), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("head", sorted(FRESH_Q))
+def test_state_dicts_with_the_head_at_the_top_level_still_load(head):
+    model = tiny_model(head, seed=1)
+    legacy = {k.removeprefix("head."): v for k, v in model.state_dict().items()}
+    assert "value.weight" in legacy and not any(k.startswith("head.") for k in legacy)
+    obs = seeded_frames((36, 36), 4)
+    for other in (tiny_model(head, seed=2), copy.deepcopy(tiny_model(head, seed=2))):
+        other.load_state_dict(legacy)  # strict: every key found a place
+        assert torch.equal(other(obs)[0], model(obs)[0])
+    assert "value.weight" in legacy  # the caller's dict is left as it was
+    # optimiser moments are stored by parameter position: the head's parameters still come
+    # last, in the order they had as attributes of the DRQN
+    names = [name for name, _ in model.named_parameters()]
+    layers = {
+        "paper": ("value", "attention"),
+        "plain": ("value",),
+        "dueling": ("value", "advantage"),
+    }
+    expected = [f"head.{layer}.{p}" for layer in layers[head] for p in ("weight", "bias")]
+    assert names[-len(expected) :] == expected and names[0].startswith("conv1.")
+
+
+class SumHead(Head):
+    """Throw-away head: Q = Linear(LSTM output) + Linear(conv features)."""
+
+    def __init__(self, hidden: int, feature_dim: int, n_actions: int):
+        super().__init__(hidden, feature_dim, n_actions)
+        self.memory = nn.Linear(hidden, n_actions)
+        self.sight = nn.Linear(feature_dim, n_actions)
+
+    def parts(self, out, feats):
+        memory, sight = self.memory(out), self.sight(feats)
+        return {"q": memory + sight, "memory": memory, "sight": sight}
+
+
+def test_a_registered_head_is_built_and_trained_through_the_drqn(monkeypatch):
+    monkeypatch.setitem(HEADS, "sum", SumHead)
+    cfg = preset("tiny").model
+    cfg.head = "sum"  # ModelConfig does not check names itself
+    model = DRQN((36, 36), 5, cfg)
+    assert isinstance(model.head, SumHead)
+    obs = torch.randint(0, 256, (3, 6, 36, 36), dtype=torch.uint8)
+    q, _ = model(obs, burn_in=2)
+    assert q.shape == (3, 6, 5)
+    (q * torch.randn_like(q)).sum().backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+    model.eval()
+    parts, _ = model.streams(obs)
+    assert list(parts) == ["q", "memory", "sight"]
+    assert torch.allclose(parts["q"], parts["memory"] + parts["sight"])
+    with pytest.raises(ValueError, match="Q = V \\* A"):
+        model.head_parts(obs)
+
+
+def test_unknown_head_is_rejected():
+    cfg = preset("tiny").model
+    cfg.head = "fancy"
+    with pytest.raises(ValueError, match="unknown head 'fancy'"):
+        DRQN((36, 36), 5, cfg)
+
+
+def test_model_and_replay_import_without_the_config():
+    # kartrl.config will import kartrl.model.heads.HEADS and kartrl.replay.priorities.PRIORITIES
+    # to check names, so neither package may import it at run time
+    code = (
+        "import sys, kartrl.model\n"
+        "print(sorted(m for m in sys.modules if m.startswith('kartrl.config')))"
+    )
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
+    )
+    assert out.stdout.strip() == "[]"

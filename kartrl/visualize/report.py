@@ -203,7 +203,7 @@ def _streams(ckpt, track, seed, out, result) -> str:
         "One greedy race (ε = 0). A(s, ·) is the softmax attention stream of the conv features; "
         "V(s, ·) the LSTM's value stream; Q = V ⊙ A, whose argmax is the action. Thumbnails: "
         "where the action A ranks first changes, or A sharpens most."
-        if race.head == "paper"
+        if "a" in race.streams
         else f"One greedy race (ε = 0); the {race.head} head has no A stream, so Q is shown."
     )
     return _section("Streams during a race", text, ["streams.png"])

@@ -1,4 +1,4 @@
-"""The deep recurrent Q-network of Chen et al., for any grey input size (H, W).
+"""The DRQN of Chen et al.: conv trunk, LSTM and a Q head, for any grey input size (H, W).
 
 Architecture
 ------------
@@ -38,12 +38,17 @@ pooling) are rejected because conv2's 4x4 kernel would not fit.
 
 There is no fully connected layer before the LSTM: the flattened conv map feeds it directly.
 
-Heads (``ModelConfig.head``)
-----------------------------
-``paper``  LSTM -> Linear -> V (one value per action); conv features -> Linear -> softmax -> A;
-           Q = V * A element-wise (the paper's "V(s,a)^T * A(s,a)", one Q per action).
-``plain``  LSTM -> Linear -> Q.
-``dueling`` LSTM -> Linear -> V (scalar) and Linear -> advantage; Q = V + adv - mean(adv).
+Heads
+-----
+``DRQN.head`` is the :class:`~kartrl.model.heads.Head` named by ``ModelConfig.head``, built from
+:data:`~kartrl.model.heads.HEADS` (``paper``, ``plain``, ``dueling``; see
+:mod:`kartrl.model.heads`). It makes Q from the LSTM outputs and the conv features; the DRQN
+never looks at the head's name.
+
+Checkpoints written while the heads' layers were attributes of the DRQN itself store them at the
+top level (``value.weight``, ``attention.bias``, ``advantage.weight``, ...). A load-state-dict
+pre-hook moves such keys under ``head.``, so those files load unchanged (strictly, and into the
+same parameter order, so their optimiser moments fit too); new state dicts have ``head.*`` keys.
 
 Batch norm and recurrence
 -------------------------
@@ -59,13 +64,20 @@ Inputs: uint8 frames are scaled by 1/255; float frames are used as given (expect
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
-from kartrl.config import ModelConfig
+from kartrl.model.heads import HEADS
 
-__all__ = ["ConvBlock", "DRQN", "LayerShape", "LSTMState", "conv_shapes", "build_model"]
+if TYPE_CHECKING:
+    from kartrl.config import ModelConfig
+
+__all__ = [
+    "KERNELS", "PADDINGS", "STRIDES",
+    "ConvBlock", "DRQN", "LayerShape", "LSTMState", "build_model", "conv_shapes",
+]  # fmt: skip
 
 KERNELS = (8, 4, 3, 3)
 STRIDES = (4, 4, 1, 1)
@@ -168,16 +180,10 @@ class DRQN(nn.Module):
         self.feature_dim = c * h * w
         self.hidden = cfg.lstm_hidden
         self.lstm = nn.LSTM(self.feature_dim, self.hidden, batch_first=True)
-        if cfg.head == "paper":
-            self.value = nn.Linear(self.hidden, n_actions)
-            self.attention = nn.Linear(self.feature_dim, n_actions)
-        elif cfg.head == "plain":
-            self.value = nn.Linear(self.hidden, n_actions)
-        elif cfg.head == "dueling":
-            self.value = nn.Linear(self.hidden, 1)
-            self.advantage = nn.Linear(self.hidden, n_actions)
-        else:
-            raise ValueError(f"unknown head {cfg.head!r}")
+        if cfg.head not in HEADS:
+            raise ValueError(f"unknown head {cfg.head!r}: expected one of {tuple(HEADS)}")
+        self.head = HEADS[cfg.head](self.hidden, self.feature_dim, n_actions)
+        self.register_load_state_dict_pre_hook(_move_legacy_head_keys)
 
     @property
     def conv_blocks(self) -> list[ConvBlock]:
@@ -213,7 +219,7 @@ class DRQN(nn.Module):
             ``(q, state)``: Q of shape ``(B, T, n_actions)`` and the LSTM state after step T.
         """
         feats, out, state = self._trunk(obs, state, burn_in)
-        return self._head(out, feats), state
+        return self.head(out, feats), state
 
     def _trunk(
         self, obs: torch.Tensor, state: LSTMState | None, burn_in: int = 0
@@ -236,25 +242,24 @@ class DRQN(nn.Module):
             out, state = self.lstm(feats, state)
         return feats, out, state
 
-    def _head(self, out: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
-        head = self.cfg.head
-        if head == "paper":
-            return self.value(out) * torch.softmax(self.attention(feats), dim=-1)
-        if head == "plain":
-            return self.value(out)
-        adv = self.advantage(out)
-        return self.value(out) + adv - adv.mean(dim=-1, keepdim=True)
+    def head_parts(
+        self, obs: torch.Tensor, state: LSTMState | None = None
+    ) -> tuple[torch.Tensor, ...]:
+        """The streams whose product is Q (:attr:`Head.factors <kartrl.model.heads.Head>`):
+        ``(V, A)`` with ``Q = V * A`` for the ``paper`` head; for analysis and tests.
 
-    def head_parts(self, obs: torch.Tensor, state: LSTMState | None = None):
-        """For the ``paper`` head: ``(V, A)`` with ``Q = V * A``; for analysis and tests."""
-        if self.cfg.head != "paper":
-            raise ValueError("head_parts is only defined for the paper head")
+        Raises:
+            ValueError: for a head whose Q is not such a product (``plain``, ``dueling``).
+        """
+        if not self.head.factors:
+            raise ValueError(f"head_parts needs a head with Q = V * A, not {self.cfg.head!r}")
         b, t = obs.shape[:2]
         feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
         if state is None:
             state = self.initial_state(b, obs.device)
         out, _ = self.lstm(feats, state)
-        return self.value(out), torch.softmax(self.attention(feats), dim=-1)
+        parts = self.head.parts(out, feats)
+        return tuple(parts[name] for name in self.head.factors)
 
     @torch.no_grad()
     def streams(
@@ -263,19 +268,12 @@ class DRQN(nn.Module):
         """Q and the streams it is made of, per step, for analysis (runs without gradient).
 
         Same inputs and state handling as :meth:`forward`. The dict always has ``"q"``
-        ``(B, T, n_actions)``, equal to what :meth:`forward` returns; the ``paper`` head adds
-        ``"v"`` (V, one per action) and ``"a"`` (the softmax weights A), with Q = V * A; the
-        ``dueling`` head adds ``"v"`` ``(B, T, 1)`` and ``"advantage"``; ``plain`` has only Q.
+        ``(B, T, n_actions)``, equal to what :meth:`forward` returns, then the streams of the
+        head (:mod:`kartrl.model.heads`): ``"v"`` and ``"a"`` (Q = V * A) for ``paper``,
+        ``"v"`` and ``"advantage"`` for ``dueling``, none for ``plain``.
         """
         feats, out, state = self._trunk(obs, state)
-        parts = {"q": self._head(out, feats)}
-        if self.cfg.head == "paper":
-            parts["v"] = self.value(out)
-            parts["a"] = torch.softmax(self.attention(feats), dim=-1)
-        elif self.cfg.head == "dueling":
-            parts["v"] = self.value(out)
-            parts["advantage"] = self.advantage(out)
-        return parts, state
+        return self.head.parts(out, feats), state
 
     @torch.no_grad()
     def step(
@@ -291,6 +289,22 @@ class DRQN(nn.Module):
         if not self.cfg.recurrent:
             state = self.initial_state(frame.shape[0], frame.device)
         return q[:, 0], state
+
+
+LEGACY_HEAD_LAYERS = ("value", "attention", "advantage")
+"""Head layers that were attributes of the DRQN itself before heads were modules."""
+
+
+def _move_legacy_head_keys(module: DRQN, state_dict: dict, prefix: str, *_args) -> None:
+    """Load-state-dict pre-hook: ``value.weight`` (an old checkpoint) -> ``head.value.weight``.
+
+    Only keys of the head's own tensors under one of :data:`LEGACY_HEAD_LAYERS` are moved, and
+    only where the new key is absent, so a current state dict passes through untouched.
+    """
+    for key in module.head.state_dict():
+        old, new = prefix + key, prefix + "head." + key
+        if key.split(".")[0] in LEGACY_HEAD_LAYERS and old in state_dict and new not in state_dict:
+            state_dict[new] = state_dict.pop(old)
 
 
 def build_model(obs_shape: tuple[int, int], n_actions: int, cfg: ModelConfig) -> DRQN:
