@@ -248,7 +248,7 @@ def test_model_and_replay_import_without_the_config():
     # kartrl.config will import kartrl.model.heads.HEADS and kartrl.replay.priorities.PRIORITIES
     # to check names, so neither package may import it at run time
     code = (
-        "import sys, kartrl.model\n"
+        "import sys, kartrl.model, kartrl.replay\n"
         "print(sorted(m for m in sys.modules if m.startswith('kartrl.config')))"
     )
     root = Path(__file__).resolve().parents[1]

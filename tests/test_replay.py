@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kartrl.config import ReplayConfig
+from kartrl.config import ReplayConfig, build_config
+from kartrl.progress import RecordingProgress
 from kartrl.replay import FrameStore, SequenceReplay, SequenceSampler, SumTree
+from kartrl.replay.priorities import PRIORITIES, PriorityRule, TDPriority
 
 OBS = (4, 4)
 
@@ -209,3 +211,109 @@ def test_state_dict_round_trip_gives_identical_samples():
     fill(replay, 30, seed=9)
     fill(copy, 30, seed=9)
     assert np.array_equal(replay.sampler.probabilities(), copy.sampler.probabilities())
+
+
+# Draws of the sampler before the priority modes became classes: fill(replay, 150) into a
+# 64-frame replay (L = 6, B = 2, eps 0.1), a batch of 8 at beta 0.5 from default_rng(0), its
+# exponential(size=(8, 6)) TD errors fed back, then the batch below from the same generator.
+SAMPLES = {
+    "uniform": ([1, 5, 18, 22, 26, 42, 49, 62], [1.0] * 8),
+    "reward": ([0, 5, 18, 20, 24, 35, 41, 61], [1.0] * 8),
+    "td": (
+        [1, 4, 17, 21, 26, 42, 49, 62],
+        [0.9462766647338867] * 3 + [0.8030720353126526] + [0.9462766647338867] * 3 + [1.0],
+    ),
+}
+
+
+@pytest.mark.parametrize("mode", sorted(SAMPLES))
+def test_each_priority_mode_samples_what_it_always_sampled(mode):
+    cfg = ReplayConfig(capacity=64, seq_len=6, burn_in=2, priority=mode, priority_eps=0.1)
+    replay = SequenceReplay(cfg, OBS)
+    fill(replay, 150)
+    rng = np.random.default_rng(0)
+    first = replay.sample(8, rng, beta=0.5)
+    replay.update_priorities(first, rng.exponential(size=(8, 6)))
+    batch = replay.sample(8, rng, beta=0.5)
+    starts, weights = SAMPLES[mode]
+    assert batch.starts.tolist() == starts
+    assert np.allclose(batch.weights.numpy(), weights, rtol=1e-6, atol=0)
+
+
+# Every 8th update loss of the tiny preset per priority mode (62 updates), from before the modes
+# became classes. On the development machine they are equal bit for bit (all 62 were compared
+# with ==); the tolerance only leaves room for another CPU's float rounding.
+TINY_LOSSES = {
+    "uniform": [0.09504126757383347, 0.09375642985105515, 0.0008613946847617626,
+                0.00035001171636395156, 0.0005100113921798766, 0.0006575047154910862,
+                0.0007014835136942565, 0.0003856495313812047],
+    "reward": [0.09494519978761673, 0.09350686520338058, 0.001145218382589519,
+               0.0007020949269644916, 0.09126407653093338, 0.07998856902122498,
+               0.18583554029464722, 0.0004152274050284177],
+    "td": [0.09504126757383347, 0.0818476676940918, 0.0006518932059407234,
+           0.0006650272407568991, 0.00027471204521134496, 0.00041006618994288146,
+           0.0002886381989810616, 0.0003329752944409847],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("mode", sorted(TINY_LOSSES))
+def test_tiny_training_losses_per_priority_mode_are_unchanged(mode):
+    from kartrl.train import make_env_factory, train
+
+    cfg = build_config("tiny", [f"replay.priority={mode}"])
+    progress = RecordingProgress()
+    train(cfg, make_env_factory(cfg), progress=progress)
+    losses = [row["loss"] for row in progress.updates]
+    assert len(losses) == 62
+    assert losses[::8] == pytest.approx(TINY_LOSSES[mode], rel=1e-6, abs=0)
+
+
+def test_snapshot_keys_are_the_same_for_every_mode_and_old_ones_load():
+    for mode in ("uniform", "reward", "td"):
+        replay = SequenceReplay(ReplayConfig(capacity=32, priority=mode), OBS)
+        fill(replay, 40)
+        state = replay.state_dict()
+        assert {k for k in state if k.startswith("sampler/")} == {
+            "sampler/leaves", "sampler/valid", "sampler/max_priority",
+        }  # fmt: skip
+        if mode != "td":
+            assert state["sampler/max_priority"] == 1.0
+    # td's own state goes to the same key, in and out
+    state["sampler/max_priority"] = 2.5
+    copy = SequenceReplay(ReplayConfig(capacity=32, priority="td"), OBS)
+    copy.load_state_dict(state)
+    assert isinstance(copy.sampler.rule, TDPriority) and copy.sampler.rule.max_priority == 2.5
+    assert copy.state_dict()["sampler/max_priority"] == 2.5
+    assert np.array_equal(copy.sampler.probabilities(), replay.sampler.probabilities())
+
+
+class FirstActionZero(PriorityRule):
+    """Throw-away rule: priority 1 for starts whose first action is 0, none for the others."""
+
+    def refresh(self, store, slots, mask, new, current):
+        return (store.action[slots[:, 0]] == 0).astype(np.float64)
+
+
+def test_a_registered_priority_rule_is_used_by_the_replay(monkeypatch):
+    monkeypatch.setitem(PRIORITIES, "first-action-0", FirstActionZero)
+    cfg = ReplayConfig(capacity=128, seq_len=6, burn_in=2, priority="first-action-0")
+    replay = SequenceReplay(cfg, OBS)  # the config does not check names itself
+    assert isinstance(replay.sampler.rule, FirstActionZero)
+    fill(replay, 400)
+    valid = np.flatnonzero(replay.sampler.valid)
+    zero = valid[replay.store.action[valid] == 0]
+    assert 0 < len(zero) < len(valid)
+    expected = np.zeros(cfg.capacity)
+    expected[zero] = 1 / len(zero)
+    assert np.allclose(replay.sampler.probabilities(), expected)
+    batch = replay.sample(256, np.random.default_rng(0))
+    assert (batch.actions[:, 0] == 0).all() and set(batch.starts.tolist()) <= set(zero)
+    assert (batch.weights == 1).all()  # the default: no importance weights
+    before = replay.sampler.probabilities()
+    replay.update_priorities(batch, np.ones((256, cfg.seq_len)))  # the default: no feedback
+    assert np.array_equal(replay.sampler.probabilities(), before)
+
+
+def test_unknown_priority_mode_is_rejected():
+    with pytest.raises(ValueError, match="unknown priority mode 'fancy'"):
+        SequenceReplay(ReplayConfig(priority="fancy"), OBS)

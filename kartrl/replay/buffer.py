@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from kartrl.config import ReplayConfig
 from kartrl.replay.batch import SequenceBatch
 from kartrl.replay.frame_store import FrameStore
+from kartrl.replay.priorities import make_priority
 from kartrl.replay.sampler import SequenceSampler
+
+if TYPE_CHECKING:
+    from kartrl.config import ReplayConfig
 
 __all__ = ["SequenceReplay"]
 
@@ -16,7 +21,8 @@ class SequenceReplay:
     """Sequence replay built from a :class:`~kartrl.config.ReplayConfig`.
 
     The actor calls :meth:`add` for every step and :meth:`add_last` with the final frame of an
-    episode; the learner calls :meth:`sample` and, for ``td`` priority, :meth:`update_priorities`.
+    episode; the learner calls :meth:`sample` and then :meth:`update_priorities` (which changes
+    priorities only for rules that learn from TD errors, like ``td``).
     :meth:`state_dict` returns a flat ``{"store/obs": array, ..., "sampler/leaves": array}`` dict
     of numpy arrays and scalars that maps one-to-one onto HDF5 datasets.
 
@@ -34,10 +40,7 @@ class SequenceReplay:
             self.store,
             cfg.seq_len,
             cfg.burn_in,
-            priority=cfg.priority,
-            priority_eps=cfg.priority_eps,
-            alpha=cfg.alpha,
-            td_eta=cfg.td_eta,
+            rule=make_priority(cfg),
             stored_state=stored,
         )
 
@@ -78,7 +81,7 @@ class SequenceReplay:
         return self.sampler.sample(batch_size, rng, beta)
 
     def update_priorities(self, batch: SequenceBatch, abs_td: np.ndarray) -> None:
-        """Feed back per-step ``|TD error|`` ``(N, L)`` of ``batch`` (``td`` priority only)."""
+        """Feed back per-step ``|TD error|`` ``(N, L)`` of ``batch`` to the priority rule."""
         self.sampler.update_priorities(
             batch.starts.cpu().numpy(),
             batch.start_ids.cpu().numpy(),

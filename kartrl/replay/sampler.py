@@ -14,7 +14,9 @@ price of never padding in front of an episode start.
 
 The sampler keeps one priority per start slot in a :class:`~kartrl.replay.sum_tree.SumTree`
 (zero for invalid starts) and refreshes the ``L`` starts whose window contains each newly
-written slot.
+written slot. What the priorities are is up to its
+:class:`~kartrl.replay.priorities.PriorityRule` (``uniform``, ``reward``, ``td``, ...; see
+:mod:`kartrl.replay.priorities`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import torch
 
 from kartrl.replay.batch import SequenceBatch
 from kartrl.replay.frame_store import FrameStore
-from kartrl.replay.priorities import MODES, reward_priority, td_priority
+from kartrl.replay.priorities import PriorityRule, UniformPriority
 from kartrl.replay.sum_tree import SumTree
 
 __all__ = ["SequenceSampler"]
@@ -37,10 +39,7 @@ class SequenceSampler:
         store: the frame store to read.
         seq_len: sequence length ``L``.
         burn_in: warm-up steps ``B`` (``0 <= B <= L - 2``).
-        priority: ``uniform``, ``reward`` or ``td`` (see :mod:`kartrl.replay.priorities`).
-        priority_eps: priority floor.
-        alpha: priority exponent (``td`` only).
-        td_eta: max/mean mixture of TD priorities (``td`` only).
+        rule: the priority rule (:mod:`kartrl.replay.priorities`); ``None`` is uniform.
         stored_state: also return the stored LSTM state at each start.
     """
 
@@ -49,14 +48,9 @@ class SequenceSampler:
         store: FrameStore,
         seq_len: int,
         burn_in: int,
-        priority: str = "uniform",
-        priority_eps: float = 0.5,
-        alpha: float = 0.6,
-        td_eta: float = 0.9,
+        rule: PriorityRule | None = None,
         stored_state: bool = False,
     ):
-        if priority not in MODES:
-            raise ValueError(f"unknown priority mode {priority!r}: expected one of {MODES}")
         if not 0 <= burn_in <= seq_len - 2:
             raise ValueError(f"need 0 <= burn_in <= seq_len - 2, got {burn_in=} {seq_len=}")
         if stored_state and store.hidden_size == 0:
@@ -64,14 +58,10 @@ class SequenceSampler:
         self.store = store
         self.seq_len = int(seq_len)
         self.burn_in = int(burn_in)
-        self.priority = priority
-        self.priority_eps = float(priority_eps)
-        self.alpha = float(alpha)
-        self.td_eta = float(td_eta)
+        self.rule = rule if rule is not None else UniformPriority()
         self.stored_state = stored_state
         self.tree = SumTree(store.capacity)
         self.valid = np.zeros(store.capacity, dtype=bool)
-        self.max_priority = 1.0
 
     @property
     def num_valid(self) -> int:
@@ -99,16 +89,9 @@ class SequenceSampler:
         slots, present = self.store.windows(starts, self.seq_len)
         mask = self.loss_mask(slots, present)
         valid = mask.any(axis=1)
-        if self.priority == "uniform":
-            leaf = valid.astype(np.float64)
-        elif self.priority == "reward":
-            leaf = reward_priority(self.store.reward[slots], mask, self.priority_eps)
-            leaf = np.where(valid, leaf, 0.0)
-        else:
-            leaf = self.tree.get(starts)
-            new = valid & ~self.valid[starts]
-            leaf = np.where(new, self.max_priority**self.alpha, leaf)
-            leaf = np.where(valid, leaf, 0.0)
+        new = valid & ~self.valid[starts]
+        leaf = self.rule.refresh(self.store, slots, mask, new, self.tree.get(starts))
+        leaf = np.where(valid, leaf, 0.0)
         self.valid[starts] = valid
         self.tree.set(starts, leaf)
 
@@ -130,12 +113,8 @@ class SequenceSampler:
         actions = np.where(present, np.maximum(store.action[slots], 0), 0)
         rewards = np.where(present, store.reward[slots], 0.0).astype(np.float32)
         terminated = (present & store.terminated[slots]).astype(np.float32)
-        if self.priority == "td":
-            prob = self.tree.get(starts) / self.tree.total
-            weights = (self.num_valid * prob) ** (-beta)
-            weights = weights / weights.max()
-        else:
-            weights = np.ones(batch_size)
+        prob = self.tree.get(starts) / self.tree.total
+        weights = self.rule.weights(prob, self.num_valid, beta)
         initial_state = None
         if self.stored_state:
             hidden = torch.from_numpy(store.hidden[starts].astype(np.float32))  # (N, 2, hidden)
@@ -159,30 +138,33 @@ class SequenceSampler:
     def update_priorities(
         self, starts: np.ndarray, start_ids: np.ndarray, abs_td: np.ndarray, loss_mask: np.ndarray
     ) -> None:
-        """Set ``td`` priorities from per-step ``|TD error|`` of sampled sequences.
+        """Give the rule per-step ``|TD error|`` of sampled sequences (:meth:`PriorityRule.feedback
+        <kartrl.replay.priorities.PriorityRule.feedback>`; only ``td`` changes priorities).
 
-        Starts overwritten since they were sampled (``start_ids`` no longer match) are skipped.
-        A no-op for the other modes.
+        Starts overwritten since they were sampled (``start_ids`` no longer match) or no longer
+        valid are left out.
         """
-        if self.priority != "td":
-            return
         starts = np.asarray(starts, dtype=np.int64)
         keep = (self.store.step_id[starts] == np.asarray(start_ids)) & self.valid[starts]
-        p = td_priority(np.asarray(abs_td), np.asarray(loss_mask), self.td_eta, self.priority_eps)
-        if keep.any():
-            self.max_priority = max(self.max_priority, float(p[keep].max()))
-        self.tree.set(starts[keep], p[keep] ** self.alpha)
+        leaf = self.rule.feedback(np.asarray(abs_td)[keep], np.asarray(loss_mask)[keep])
+        if leaf is not None:
+            self.tree.set(starts[keep], leaf)
 
     def state_dict(self) -> dict[str, np.ndarray | float]:
-        """Priorities and validity as arrays (no pickle)."""
+        """Priorities, validity and the rule's state as arrays and scalars (no pickle).
+
+        ``max_priority`` is there for every rule: ``td`` writes its own, the others the 1.0
+        that snapshots have always held, so snapshots keep one layout whatever the mode.
+        """
         return {
             "leaves": self.tree.state_dict()["leaves"],
             "valid": self.valid.copy(),
-            "max_priority": float(self.max_priority),
+            "max_priority": 1.0,
+            **self.rule.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
         """Restore from :meth:`state_dict`."""
         self.tree.load_state_dict({"leaves": state["leaves"]})
         self.valid[...] = np.asarray(state["valid"], dtype=bool)
-        self.max_priority = float(state["max_priority"])
+        self.rule.load_state_dict(state)
