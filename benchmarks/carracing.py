@@ -136,9 +136,9 @@ def main() -> None:
 
     overrides = [
         "env.kind=carracing",
-        f"train.total_steps={args.steps}",
-        f"train.seed={args.seed}",
-        f"train.checkpoint_every={args.checkpoint_every}",
+        f"run.total_steps={args.steps}",
+        f"run.seed={args.seed}",
+        f"run.checkpoint_every={args.checkpoint_every}",
         *args.overrides,
     ]
     cfg = build_config(args.preset, overrides)
@@ -166,7 +166,7 @@ def main() -> None:
             run=str(run_dir),
             checkpoint=str(chosen),
             checkpoint_step=ckpt.step,
-            selection=f"best of the {cfg.train.eval_episodes}-episode greedy evaluations"
+            selection=f"best of the {cfg.run.eval_episodes}-episode greedy evaluations"
             if best
             else "last checkpoint",
         )

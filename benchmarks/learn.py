@@ -6,7 +6,7 @@ and the 10-race result (mean race time over finished races, DNFs, start jitter f
 of the best checkpoint by the training's own greedy evaluations (``checkpoints/best``, seeds
 1000+, so the races here are not the data it was picked on) and of the final checkpoint.
 
-    python benchmarks/learn.py --track farm [--steps 400000] [--set train.n_step=3 ...]
+    python benchmarks/learn.py --track farm [--steps 400000] [--set learner.n_step=3 ...]
 """
 
 from __future__ import annotations
@@ -16,10 +16,12 @@ import json
 import time
 
 from kartrl.config import build_config
-from kartrl.evaluate.race import DRQNAgent, race
+from kartrl.envs.factory import make_env_factory
+from kartrl.evaluate.agents import DRQNAgent
+from kartrl.evaluate.protocol import race
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
-from kartrl.train import make_env_factory, train
+from kartrl.train import train
 
 
 class FirstFinish(Progress):
@@ -50,7 +52,7 @@ def main() -> None:
     args = parser.parse_args()
     sets = [f"env.track={args.track}", *args.overrides]
     if args.steps:
-        sets.append(f"train.total_steps={args.steps}")
+        sets.append(f"run.total_steps={args.steps}")
     if args.env_kwargs:
         sets.append(f"env.kwargs={args.env_kwargs}")
     cfg = build_config(args.preset, sets)
@@ -65,7 +67,7 @@ def main() -> None:
         chosen["best"] = best
     results = {}
     for name, path in chosen.items():
-        summary = race(DRQNAgent(str(path)), args.track, episodes=args.races)
+        summary = race(DRQNAgent.load(path), args.track, episodes=args.races)
         results[name] = {"checkpoint": path.name, "finished": len(summary.finished_times),
                          "mean_race_time": summary.mean_time, "dnf": summary.dnf}  # fmt: skip
     report = {

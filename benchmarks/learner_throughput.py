@@ -25,7 +25,7 @@ from kartrl.train.learner import Learner
 
 
 def measure(preset: str, seconds: float, device: str, min_updates: int = 3) -> dict[str, float]:
-    cfg = build_config(preset, [f"train.device={device}"])
+    cfg = build_config(preset, [f"run.device={device}"])
     learner = Learner(cfg, n_actions=5)
     replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.online.hidden)
     rng = np.random.default_rng(0)
@@ -33,7 +33,7 @@ def measure(preset: str, seconds: float, device: str, min_updates: int = 3) -> d
     for t in range(frames):
         frame = rng.integers(0, 256, cfg.obs_shape, dtype=np.uint8)
         replay.add(frame, int(rng.integers(5)), float(rng.normal()), False, False, t == 0)
-    batch_size = cfg.train.batch_size
+    batch_size = cfg.learner.batch_size
     learner.update(replay.sample(batch_size, rng))  # warm-up (allocations, lazy init)
     if learner.device.type == "cuda":
         torch.cuda.synchronize()

@@ -17,7 +17,7 @@ import numpy as np
 
 from kartrl.baselines import ExpertDriver
 from kartrl.config import build_config
-from kartrl.envs import make_env
+from kartrl.envs.kart import make_env
 from kartrl.replay import SequenceReplay
 from kartrl.runs.snapshot import load_snapshot, save_snapshot
 

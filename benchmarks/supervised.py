@@ -4,7 +4,7 @@ What it does:
 
 1. ``train_supervised`` with the preset (``cpu``) and ``env.track=<track>`` into ``--out``
    (default ``runs/supervised-<track>``, which must not hold a run yet);
-2. races the kept model 10 times with :func:`kartrl.evaluate.race.race` (seeds 0..9, the
+2. races the kept model 10 times with :func:`kartrl.evaluate.protocol.race` (seeds 0..9, the
    race protocol's starts, which training never used);
 3. copies the model to ``models/supervised-<track>.h5`` and writes
    ``models/supervised-<track>.log.json``: the command, config, every round's row, the kept
@@ -33,9 +33,10 @@ from pathlib import Path
 import torch
 
 from kartrl import __version__
-from kartrl.baselines.supervised import SupervisedAgent, train_supervised
-from kartrl.baselines.supervised_config import build_supervised_config
-from kartrl.evaluate.race import race
+from kartrl.baselines.supervised.config import build_supervised_config
+from kartrl.baselines.supervised.dagger import train_supervised
+from kartrl.evaluate.agents import SupervisedAgent
+from kartrl.evaluate.protocol import race
 from kartrl.progress import Progress
 
 

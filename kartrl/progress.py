@@ -4,8 +4,11 @@ Training code never prints. It calls these methods and a front end decides what 
 CLI draws a rich live panel, tests use :class:`RecordingProgress`, and a plain :class:`Progress`
 discards everything.
 
-Call order: ``start`` once, then any number of ``episode`` / ``update`` / ``status`` /
-``message`` calls, then ``finish`` once (also after a stop request or an error).
+Call order: ``start`` once, then any number of ``episode`` / ``update`` / ``evaluation`` /
+``status`` / ``message`` calls, then ``finish`` once (also after a stop request or an error).
+:class:`Fanout` passes every call on to several receivers: the training loop tells one object,
+and the run store (:class:`kartrl.runs.RunStore`, a receiver like any other) and the screen both
+hear it.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Protocol
 
-__all__ = ["Progress", "RecordingProgress", "StopFlag", "should_stop"]
+__all__ = ["Fanout", "Progress", "RecordingProgress", "StopFlag", "should_stop"]
 
 
 class _StopEvent(Protocol):
@@ -45,6 +48,9 @@ class Progress:
     def update(self, row: dict[str, Any]) -> None:
         """A learner update happened; ``row`` has :data:`kartrl.runs.UPDATE_FIELDS`."""
 
+    def evaluation(self, row: dict[str, Any]) -> None:
+        """A checkpoint was raced greedily; ``row`` has :data:`kartrl.runs.EVAL_FIELDS`."""
+
     def status(self, **fields: Any) -> None:
         """Periodic counters: ``step``, ``episodes``, ``updates``, ``epsilon``,
         ``steps_per_s``, ``updates_per_s``, ``replay_frames`` (about twice a second)."""
@@ -56,6 +62,31 @@ class Progress:
         """Training ended (normally, by a stop request, or by an error)."""
 
 
+def _to_each(method: str) -> Callable[..., None]:
+    def call(self: Fanout, *args: Any, **kwargs: Any) -> None:
+        for receiver in self.receivers:
+            getattr(receiver, method)(*args, **kwargs)
+
+    call.__name__ = method
+    call.__doc__ = f"``{method}`` on every receiver."
+    return call
+
+
+class Fanout(Progress):
+    """Passes every call on to each of ``receivers``, in order."""
+
+    def __init__(self, *receivers: Progress):
+        self.receivers = receivers
+
+    start = _to_each("start")
+    episode = _to_each("episode")
+    update = _to_each("update")
+    evaluation = _to_each("evaluation")
+    status = _to_each("status")
+    message = _to_each("message")
+    finish = _to_each("finish")
+
+
 class RecordingProgress(Progress):
     """Keeps everything it is told, for tests and notebooks."""
 
@@ -63,6 +94,7 @@ class RecordingProgress(Progress):
         self.total_steps: int | None = None
         self.episodes: list[dict[str, Any]] = []
         self.updates: list[dict[str, Any]] = []
+        self.evaluations: list[dict[str, Any]] = []
         self.statuses: list[dict[str, Any]] = []
         self.messages: list[str] = []
         self.finished = False
@@ -75,6 +107,9 @@ class RecordingProgress(Progress):
 
     def update(self, row: dict[str, Any]) -> None:
         self.updates.append(dict(row))
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        self.evaluations.append(dict(row))
 
     def status(self, **fields: Any) -> None:
         self.statuses.append(fields)

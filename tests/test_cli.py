@@ -71,7 +71,7 @@ def test_train_tiny_writes_a_run_that_race_loads(tmp_path):
             "--run-dir",
             str(run),
             "--set",
-            "train.learning_starts=40",
+            "learner.learning_starts=40",
         ],
     )
     assert result.exit_code == 0, result.output
@@ -88,7 +88,7 @@ def test_train_bad_input_leaves_no_run_behind(tmp_path):
     cases = [
         ["--preset", "nope"],
         ["--preset", "tiny", "--set", "model.nope=1"],
-        ["--preset", "tiny", "--set", "train.lr=fast"],
+        ["--preset", "tiny", "--set", "learner.lr=fast"],
         ["--track", "moon"],
     ]
     for i, extra in enumerate(cases):
@@ -106,17 +106,17 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
 
     source = tmp_path / "source"
     tiny = ["train", "--preset", "tiny", "--steps", "80"]
-    sets = ["--set", "train.learning_starts=40"]
+    sets = ["--set", "learner.learning_starts=40"]
     assert runner.invoke(app, [*tiny, "--run-dir", str(source), *sets]).exit_code == 0
     warm = tmp_path / "warm"
     pointer = str(source / "checkpoints" / "latest")
     # no update within 30 steps: the new run's network is still the source's
     result = runner.invoke(app, [*tiny[:3], "--steps", "30", "--run-dir", str(warm),
-                                 "--init-from", pointer, "--set", "train.lr=1e-3",
-                                 "--set", "train.init_optimizer=true"])  # fmt: skip
+                                 "--init-from", pointer, "--set", "learner.lr=1e-3",
+                                 "--set", "run.init_optimizer=true"])  # fmt: skip
     assert result.exit_code == 0, result.output
     src, new = load_checkpoint(source), load_checkpoint(warm)
-    assert new.counters["updates"] == 0 and new.config.train.init_from == str(src.path)
+    assert new.counters["updates"] == 0 and new.config.run.init_from == str(src.path)
     a, b = src.model.state_dict(), new.model.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert all(torch.equal(a[k], new.target_state[k]) for k in a)
@@ -124,7 +124,7 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
                for i, s in src.optimizer_state["state"].items()]  # fmt: skip
     assert moments and all(torch.equal(x, y) for x, y in moments)
     assert new.optimizer_state["param_groups"][0]["lr"] == 1e-3  # this run's step size
-    assert RunStore.open(warm).config.train.init_from == str(src.path)
+    assert RunStore.open(warm).config.run.init_from == str(src.path)
     cold = tmp_path / "cold"  # by default the optimiser starts fresh
     args = [*tiny[:3], "--steps", "30", "--run-dir", str(cold), "--init-from", pointer]
     assert runner.invoke(app, args).exit_code == 0
@@ -134,7 +134,7 @@ def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
         ["--init-from", str(tmp_path / "missing.h5")],
         ["--init-from", pointer, "--set", "model.lstm_hidden=8"],  # another architecture
         ["--init-from", pointer, "--set", "env.action_set=fine"],  # 11 actions, not 5
-        ["--init-from", str(cold), "--set", "train.init_optimizer=true"],  # no moments yet
+        ["--init-from", str(cold), "--set", "run.init_optimizer=true"],  # no moments yet
     ]
     for i, extra in enumerate(cases):
         run = tmp_path / f"bad{i}"
@@ -254,7 +254,7 @@ def test_train_with_evaluations_names_the_best_checkpoint_and_race_takes_it(tmp_
     run = tmp_path / "run"
     result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "120",
                                  "--checkpoint-every", "60", "--run-dir", str(run),
-                                 "--set", "train.eval_episodes=1"])  # fmt: skip
+                                 "--set", "run.eval_episodes=1"])  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "best by its greedy evaluations: step_" in result.output
     best = run / "checkpoints" / "best"

@@ -20,41 +20,41 @@ def test_paper_preset_has_the_papers_numbers():
     cfg = preset("paper")
     assert cfg.obs_shape == (240, 320)
     assert cfg.model.channels == (32, 64, 128, 256) and cfg.model.lstm_hidden == 900
-    assert (cfg.train.batch_size, cfg.replay.seq_len, cfg.replay.burn_in) == (40, 8, 4)
+    assert (cfg.learner.batch_size, cfg.replay.seq_len, cfg.replay.burn_in) == (40, 8, 4)
     assert cfg.replay.capacity == 10_000 and cfg.replay.priority == "reward"
-    assert cfg.train.gamma == 0.9 and cfg.train.optimizer == "rmsprop"
-    assert (cfg.train.eps_start, cfg.train.eps_end) == (1.0, 0.1)
-    assert cfg.train.target_update_unit == "episodes"
+    assert cfg.learner.gamma == 0.9 and cfg.learner.optimizer == "rmsprop"
+    assert (cfg.explore.eps_start, cfg.explore.eps_end) == (1.0, 0.1)
+    assert cfg.learner.target_update_unit == "episodes"
 
 
 def test_overrides_convert_types():
     cfg = build_config(
         "cpu",
         [
-            "train.lr=1e-3",
+            "learner.lr=1e-3",
             "batch_size=8",
             "model.channels=8,8,16,16",
             "model.batch_norm=false",
             "env.max_episode_steps=none",
-            "train.total_steps=2e5",
+            "run.total_steps=2e5",
             "head=dueling",
         ],
     )
-    assert cfg.train.lr == 1e-3 and cfg.train.batch_size == 8
+    assert cfg.learner.lr == 1e-3 and cfg.learner.batch_size == 8
     assert cfg.model.channels == (8, 8, 16, 16) and cfg.model.batch_norm is False
-    assert cfg.env.max_episode_steps is None and cfg.train.total_steps == 200_000
+    assert cfg.env.max_episode_steps is None and cfg.run.total_steps == 200_000
     assert cfg.model.head == "dueling" and cfg.preset == "cpu"
-    assert preset("cpu").train.lr != 1e-3  # presets are fresh copies
+    assert preset("cpu").learner.lr != 1e-3  # presets are fresh copies
 
 
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
         (["nosuchfield=1"], "unknown config field 'nosuchfield'"),
-        (["train.nosuch=1"], "unknown config field 'train.nosuch'"),
+        (["learner.nosuch=1"], "unknown config field 'learner.nosuch'"),
         (["bogus.lr=1"], "unknown config section 'bogus'"),
-        (["train.lr"], "key=value"),
-        (["train.batch_size=big"], "train.batch_size: cannot read 'big' as int"),
+        (["learner.lr"], "key=value"),
+        (["learner.batch_size=big"], "learner.batch_size: cannot read 'big' as int"),
         (["model.batch_norm=maybe"], "as a bool"),
         (["model.head=fancy"], "model.head='fancy'"),
         (["replay.burn_in=7"], "burn_in"),
@@ -72,6 +72,40 @@ def test_unknown_preset():
 
 def test_from_dict_rejects_unknown_keys():
     data = preset("tiny").to_dict()
-    data["train"]["warp"] = 9
-    with pytest.raises(ValueError, match="train.warp"):
+    data["learner"]["warp"] = 9
+    with pytest.raises(ValueError, match="learner.warp"):
         Config.from_dict(data)
+
+
+def test_the_old_train_section_still_reads():
+    """kartrl 0.1 had one ``train`` section: its names work on the command line and in files."""
+    cfg = build_config("cpu", ["train.gamma=0.97", "train.torch_threads=1", "train.reward_clip=2"])
+    assert (cfg.learner.gamma, cfg.run.torch_threads, cfg.env.reward_clip) == (0.97, 1, 2.0)
+    old = {k: v for k, v in cfg.to_dict().items() if k not in ("learner", "explore", "run")}
+    old["env"] = {k: v for k, v in old["env"].items() if k != "reward_clip"}
+    old["train"] = {**cfg.to_dict()["learner"], **cfg.to_dict()["explore"],
+                    **cfg.to_dict()["run"], "reward_clip": 2.0}  # fmt: skip
+    assert Config.from_dict(old) == cfg
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "learner.gamma=5",
+        "learner.gamma=0",
+        "learner.lr=-1",
+        "learner.lr=0",
+        "run.seed=-1",
+        "explore.eps_end=1.5",
+        "replay.priority_eps=0",
+        "run.total_steps=0",
+        "env.frame_skip=0",
+        "run.keep_checkpoints=0",
+        "learner.rmsprop_alpha=1",
+        "env.kind=nosuchenv",
+    ],
+)
+def test_out_of_range_values_are_refused_naming_the_field(override):
+    key = override.partition("=")[0]
+    with pytest.raises(ValueError, match=key.replace(".", r"\.")):
+        build_config("cpu", [override])

@@ -3,7 +3,8 @@
 import pytest
 
 from kartrl.envs.sim.track import TRACK_NAMES
-from kartrl.evaluate.race import RaceRecord, RaceSummary, race, scripted_agent
+from kartrl.evaluate.agents import scripted_agent
+from kartrl.evaluate.protocol import RaceRecord, RaceSummary, race
 
 
 @pytest.fixture(scope="module")

@@ -109,7 +109,7 @@ def test_target_copies_every_n_updates_or_episodes():
 
 
 def test_state_dict_round_trip():
-    cfg = build_config("tiny", ["train.optimizer=adam"])
+    cfg = build_config("tiny", ["learner.optimizer=adam"])
     a = Learner(cfg, A)
     batch = make_batch()
     for _ in range(3):

@@ -258,7 +258,8 @@ TINY_LOSSES = {
 
 @pytest.mark.parametrize("mode", sorted(TINY_LOSSES))
 def test_tiny_training_losses_per_priority_mode_are_unchanged(mode):
-    from kartrl.train import make_env_factory, train
+    from kartrl.envs.factory import make_env_factory
+    from kartrl.train import train
 
     cfg = build_config("tiny", [f"replay.priority={mode}"])
     progress = RecordingProgress()

@@ -17,17 +17,18 @@ from typer.testing import CliRunner
 
 from kartrl.cli import app
 from kartrl.config import build_config
+from kartrl.envs.factory import make_env_factory
 from kartrl.progress import Progress
 from kartrl.runs import RunError, RunStore, load_checkpoint
 from kartrl.runs.summary import summarize_run
-from kartrl.train import make_env_factory, train
+from kartrl.train import train
 
 runner = CliRunner()
 TOTAL = 120  # tiny episodes are 50 steps: checkpoints at 60 fall mid-episode
 
 
 def tiny(total=TOTAL, every=60):
-    return build_config("tiny", [f"train.total_steps={total}", f"train.checkpoint_every={every}"])
+    return build_config("tiny", [f"run.total_steps={total}", f"run.checkpoint_every={every}"])
 
 
 def folder_digest(path):
@@ -82,7 +83,8 @@ def test_sigkill_while_writing_a_snapshot_resumes_from_the_last_complete_one(
         import h5py
         from kartrl.config import build_config
         from kartrl.runs import RunStore
-        from kartrl.train import make_env_factory, train
+        from kartrl.envs.factory import make_env_factory
+        from kartrl.train import train
 
         create = h5py.Group.create_dataset
 
@@ -94,7 +96,7 @@ def test_sigkill_while_writing_a_snapshot_resumes_from_the_last_complete_one(
             return ds
 
         h5py.Group.create_dataset = create_then_die
-        cfg = build_config("tiny", ["train.total_steps={TOTAL}", "train.checkpoint_every=30"])
+        cfg = build_config("tiny", ["run.total_steps={TOTAL}", "run.checkpoint_every=30"])
         train(cfg, make_env_factory(cfg), run=RunStore.create(sys.argv[1], cfg))
     """)
     )
@@ -104,7 +106,7 @@ def test_sigkill_while_writing_a_snapshot_resumes_from_the_last_complete_one(
     assert not (path / "snapshots" / "replay_00000060.h5").exists()
     assert (path / "checkpoints" / "latest").read_text().strip() == "step_00000030.h5"
     store = RunStore.open(path)
-    ckpt, _ = store.resume_point()
+    ckpt = store.resume_point().checkpoint
     assert ckpt.step == 30
     result = train(tiny(), make_env_factory(tiny()), run=store, resume=True)
     assert result.steps == TOTAL
@@ -173,9 +175,16 @@ def test_older_and_newer_schema_versions(tmp_path, good_run):
         f.attrs["schema_version"] = 1
         del f.attrs["actor"], f.attrs["replay_snapshot"]
         del f["actor"]
+        f.move("learner/online", "model")  # version 1-2 kept the learner's parts at the top
+        f.move("learner/target", "target")
+        f.move("learner/optimizer", "optimizer")
+        f.attrs["counters"] = f["learner"].attrs["counters"]
+        del f["learner"]
     assert load_checkpoint(ckpt).schema_version == 1  # still races
     assert runner.invoke(app, ["race", "--checkpoint", str(good), "--episodes", "1"]).exit_code == 0
-    result = runner.invoke(app, ["train", "--resume", str(good)])
+    result = runner.invoke(app, ["train", "--resume", str(good)])  # a finished run: no-op
+    assert result.exit_code == 0 and "nothing to do" in result.output
+    result = runner.invoke(app, ["train", "--resume", str(good), "--steps", "120"])
     assert result.exit_code == 2 and "schema version 1" in result.output
     with h5py.File(ckpt, "a") as f:
         f.attrs["schema_version"] = 99
@@ -232,10 +241,10 @@ def test_two_writers_of_one_run_lose_no_rows(tmp_path, good_run):
 
 
 def test_resume_with_evaluations_keeps_the_table_and_the_best_pointer(tmp_path):
-    evals = ["train.eval_episodes=3"]
+    evals = ["run.eval_episodes=3"]
 
     def cfg(total):
-        return build_config("tiny", [f"train.total_steps={total}", "train.checkpoint_every=40",
+        return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=40",
                                      *evals])  # fmt: skip
 
     straight = tmp_path / "straight"

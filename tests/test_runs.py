@@ -10,7 +10,7 @@ import torch
 import kartrl
 from kartrl.config import build_config
 from kartrl.runs import SCHEMA_VERSION, RunError, RunStore, load_checkpoint
-from kartrl.train import Learner, load_policy
+from kartrl.train import Learner, RecurrentPolicy
 
 
 def trained_learner(cfg, steps: int = 3) -> Learner:
@@ -25,7 +25,7 @@ def trained_learner(cfg, steps: int = 3) -> Learner:
         replay.add(frame, t % 5, float(t % 3), False, t == 39, t == 0)
     replay.add_last(np.zeros(cfg.obs_shape, np.uint8))
     for _ in range(steps):
-        learner.update(replay.sample(cfg.train.batch_size, rng))
+        learner.update(replay.sample(cfg.learner.batch_size, rng))
     return learner
 
 
@@ -34,10 +34,7 @@ def save(run: RunStore, learner: Learner, step: int = 100):
         step,
         config=learner.cfg,
         n_actions=learner.n_actions,
-        model_state=learner.online.state_dict(),
-        target_state=learner.target.state_dict(),
-        optimizer_state=learner.optimizer.state_dict(),
-        counters=learner.counters(),
+        learner=learner.state_dict(),
         epsilon=0.25,
         torch_rng=torch.get_rng_state(),
         numpy_rng=np.random.default_rng(7).bit_generator.state,
@@ -45,7 +42,7 @@ def save(run: RunStore, learner: Learner, step: int = 100):
 
 
 def test_run_file_has_versions_config_and_tables(tmp_path):
-    cfg = build_config("tiny", ["train.lr=0.01"])
+    cfg = build_config("tiny", ["learner.lr=0.01"])
     with RunStore.create(tmp_path / "r", cfg) as run:
         run.append_episode({"step": 10, "reward": 1.5, "length": 10, "laps": 1, "finished": True})
         run.append_update({"step": 4, "loss": 0.5, "mean_q": 1.0, "td_error": 0.2, "lr": 0.01})
@@ -68,7 +65,7 @@ def test_run_file_has_versions_config_and_tables(tmp_path):
 
 
 def test_checkpoint_round_trip_rebuilds_the_same_q_values(tmp_path):
-    cfg = build_config("tiny", ["train.optimizer=adam", "model.head=dueling"])
+    cfg = build_config("tiny", ["learner.optimizer=adam", "model.head=dueling"])
     learner = trained_learner(cfg)
     run = RunStore.create(tmp_path / "r", cfg)
     path = save(run, learner)
@@ -80,12 +77,12 @@ def test_checkpoint_round_trip_rebuilds_the_same_q_values(tmp_path):
     assert torch.allclose(ckpt.model(obs)[0], learner.online(obs)[0], atol=1e-6)
     # the optimiser, target and counters come back too: the next update is identical
     restored = Learner(ckpt.config, ckpt.n_actions)
-    restored.load_state_dict(ckpt.learner_state())
+    restored.load_state_dict(ckpt.learner_state)
     assert restored.counters() == learner.counters()
     rng_state = np.random.default_rng()
     rng_state.bit_generator.state = ckpt.rng["numpy"]
     assert rng_state.integers(10**9) == np.random.default_rng(7).integers(10**9)
-    policy = load_policy(path)
+    policy = RecurrentPolicy(load_checkpoint(path).model)
     policy.reset()
     assert 0 <= policy.act(obs[0, 0].numpy()) < 5
 
@@ -98,8 +95,8 @@ def test_mismatched_architecture_raises(tmp_path):
         load_checkpoint(path, expect=build_config("tiny", ["model.lstm_hidden=32"]))
     # tensors that do not fit the stored config
     with h5py.File(path, "a") as f:
-        del f["model/lstm.weight_ih_l0"]
-        f["model/lstm.weight_ih_l0"] = np.zeros((3, 3), np.float32)
+        del f["learner/online/lstm.weight_ih_l0"]
+        f["learner/online/lstm.weight_ih_l0"] = np.zeros((3, 3), np.float32)
     with pytest.raises(RunError, match="do not fit"):
         load_checkpoint(path)
 

@@ -9,8 +9,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import kartrl  # noqa: F401
-from kartrl.envs import make_env
 from kartrl.envs.actions import ACTION_SETS, action_set
+from kartrl.envs.kart import make_env
 from kartrl.envs.sim.kart_env import KartEnv
 from kartrl.envs.sim.physics import KartParams, max_curvature
 from kartrl.envs.sim.track import TRACK_DIR, TRACK_NAMES, TrackError

@@ -9,21 +9,15 @@ import torch
 
 from kartrl.baselines.expert import ExpertDriver
 from kartrl.baselines.steering import SteeringNet, conv_output_shape
-from kartrl.baselines.supervised import (
-    SupervisedAgent,
-    collect,
-    collect_dagger_data,
-    collect_expert_data,
-    load_supervised,
-    make_supervised_env,
-    train_supervised,
-)
-from kartrl.baselines.supervised_config import (
+from kartrl.baselines.supervised.collect import collect, collect_dagger_data, collect_expert_data
+from kartrl.baselines.supervised.config import (
     SupervisedConfig,
     build_supervised_config,
     supervised_preset,
 )
-from kartrl.baselines.supervised_io import (
+from kartrl.baselines.supervised.dagger import train_supervised
+from kartrl.baselines.supervised.env import make_supervised_env
+from kartrl.baselines.supervised.files import (
     ROUND_FIELDS,
     SteeringData,
     SupervisedRun,
@@ -31,7 +25,8 @@ from kartrl.baselines.supervised_io import (
     save_model,
 )
 from kartrl.errors import KartrlError
-from kartrl.evaluate.race import race
+from kartrl.evaluate.agents import SupervisedAgent
+from kartrl.evaluate.protocol import race
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunError
 
@@ -176,7 +171,7 @@ def test_checkpoint_round_trip_identical_predictions(tmp_path, tiny):
 
 def test_agent_races(trained):
     run_dir, result, _ = trained
-    agent = load_supervised(run_dir)  # a run folder means its model.h5
+    agent = SupervisedAgent(run_dir)  # a run folder means its model.h5
     assert agent.name == "supervised"
     summary = race(agent, "farm", episodes=2, seed=0)
     assert len(summary.races) == 2 and summary.agent == "supervised"
@@ -196,14 +191,14 @@ def test_bad_files_raise(tmp_path, trained):
     garbage = tmp_path / "garbage.h5"
     garbage.write_bytes(b"not hdf5 at all")
     with pytest.raises(RunError, match="cannot read"):
-        load_supervised(garbage)
+        SupervisedAgent(garbage)
     foreign = tmp_path / "foreign.h5"
     with h5py.File(foreign, "w") as f:
         f.attrs["kind"] = "kartrl.checkpoint"
     with pytest.raises(RunError, match="not a kartrl supervised model"):
-        load_supervised(foreign)
+        SupervisedAgent(foreign)
     with pytest.raises(RunError, match="not a kartrl supervised model"):
-        load_supervised(run_dir / "run.h5")
+        SupervisedAgent(run_dir / "run.h5")
     with pytest.raises(RunError, match="steering dataset"):
         SteeringData.load(run_dir / "model.h5")
     with pytest.raises(KartrlError, match="nowhere"):

@@ -10,11 +10,12 @@ import pytest
 import torch
 
 from kartrl.config import build_config
+from kartrl.envs.factory import make_env_factory
 from kartrl.model import build_model
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.summary import summarize_run
-from kartrl.train import RecurrentPolicy, make_env_factory, train
+from kartrl.train import RecurrentPolicy, train
 from kartrl.train.validation import best_row, greedy_evaluation
 
 
@@ -70,13 +71,13 @@ def success_rate(model, episodes: int = 200) -> float:
 
 
 MEMORY_TASK = [
-    "train.total_steps=2000",
-    "train.learning_starts=200",
-    "train.train_every=1",
-    "train.eps_decay_steps=1000",
-    "train.optimizer=adam",
-    "train.lr=3e-3",
-    "train.torch_threads=1",
+    "run.total_steps=2000",
+    "learner.learning_starts=200",
+    "learner.train_every=1",
+    "explore.eps_decay_steps=1000",
+    "learner.optimizer=adam",
+    "learner.lr=3e-3",
+    "run.torch_threads=1",
 ]
 
 
@@ -89,7 +90,7 @@ def test_recurrent_agent_solves_a_memory_task_a_memoryless_one_cannot():
 
 
 def test_loop_writes_rows_and_checkpoints_and_reports_progress(tmp_path):
-    cfg = build_config("tiny", ["train.total_steps=240", "train.checkpoint_every=100"])
+    cfg = build_config("tiny", ["run.total_steps=240", "run.checkpoint_every=100"])
     run = RunStore.create(tmp_path / "run", cfg)
     progress = RecordingProgress()
     result = train(cfg, CueEnv, progress=progress, run=run)
@@ -109,7 +110,7 @@ def test_loop_writes_rows_and_checkpoints_and_reports_progress(tmp_path):
 
 
 def test_stop_flag_ends_the_loop_with_a_checkpoint(tmp_path):
-    cfg = build_config("tiny", ["train.total_steps=100000"])
+    cfg = build_config("tiny", ["run.total_steps=100000"])
     run = RunStore.create(tmp_path / "run", cfg)
     stop = threading.Event()
 
@@ -127,22 +128,22 @@ def test_stop_flag_ends_the_loop_with_a_checkpoint(tmp_path):
 
 
 def test_wrong_observation_size_is_a_clear_error():
-    cfg = build_config("tiny", ["train.total_steps=10"])
+    cfg = build_config("tiny", ["run.total_steps=10"])
     with pytest.raises(ValueError, match="does not match the network input"):
         train(cfg, lambda: CueEnv(size=(40, 40)))
 
 
 def test_trains_on_the_built_in_simulator():
     pytest.importorskip("kartrl.envs.sim.kart_env")
-    cfg = build_config("tiny", ["train.total_steps=120", "env.max_episode_steps=40"])
+    cfg = build_config("tiny", ["run.total_steps=120", "env.max_episode_steps=40"])
     result = train(cfg, make_env_factory(cfg))
     assert result.steps == 120 and result.episodes >= 3 and result.updates > 0
 
 
 def test_a_training_stall_cut_off_reaches_the_training_env_only(tmp_path):
     pytest.importorskip("kartrl.envs.sim.kart_env")
-    sets = ["train.total_steps=150", "train.checkpoint_every=150", "train.eval_episodes=1",
-            "train.stall_seconds=0.5", "env.max_episode_steps=400"]  # fmt: skip
+    sets = ["run.total_steps=150", "run.checkpoint_every=150", "run.eval_episodes=1",
+            "env.stall_seconds=0.5", "env.max_episode_steps=400"]  # fmt: skip
     cfg = build_config("tiny", sets)
     base = make_env_factory(cfg)
     made = []
@@ -159,13 +160,13 @@ def test_a_training_stall_cut_off_reaches_the_training_env_only(tmp_path):
     lengths = RunStore.open(tmp_path / "run").read_table("episodes")["length"]
     assert result.episodes >= 10 and lengths.max() < 150
     with pytest.raises(ValueError, match="built-in simulator"):
-        build_config("tiny", ["train.stall_seconds=3", "env.kind=carracing"])
+        build_config("tiny", ["env.stall_seconds=3", "env.kind=carracing"])
 
 
 def test_checkpoints_are_raced_greedily_and_the_best_is_named(tmp_path):
-    base = ["train.total_steps=240", "train.checkpoint_every=100"]
+    base = ["run.total_steps=240", "run.checkpoint_every=100"]
     plain = build_config("tiny", base)
-    evaluated = build_config("tiny", [*base, "train.eval_episodes=6", "train.eval_seed=50"])
+    evaluated = build_config("tiny", [*base, "run.eval_episodes=6", "run.eval_seed=50"])
     result = train(evaluated, CueEnv, run=RunStore.create(tmp_path / "a", evaluated))
     reference = train(plain, CueEnv, run=RunStore.create(tmp_path / "b", plain))
     # evaluating uses its own env and no random numbers of the training: same weights

@@ -280,10 +280,11 @@ def test_moving_average_skips_nans_and_trails():
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     """A run folder with episodes, updates and a checkpoint: the tiny preset, 60 steps."""
-    from kartrl.train import make_env_factory, train
+    from kartrl.envs.factory import make_env_factory
+    from kartrl.train import train
 
     folder = tmp_path_factory.mktemp("tiny") / "run"
-    cfg = build_config("tiny", ["train.total_steps=60", "train.torch_threads=1"])
+    cfg = build_config("tiny", ["run.total_steps=60", "run.torch_threads=1"])
     store = RunStore.create(folder, cfg)
     try:
         train(cfg, make_env_factory(cfg), run=store)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from kartrl.baselines.supervised_config import SupModelConfig
+from kartrl.baselines.supervised.config import SupModelConfig
 from kartrl.envs.sim.physics import STICK_MAX
 
 __all__ = ["SteeringNet", "conv_output_shape", "STICK_MAX"]

@@ -1,16 +1,7 @@
 """One interface to every env kartrl can drive: :func:`make_agent_env`.
 
-=============  =====================================================================
-``--env``      what it is
-=============  =====================================================================
-``kart``       the built-in simulator (:func:`kartrl.envs.make_env`), the default
-``mk64``       Mario Kart 64 through gym-mupen64plus (:mod:`kartrl.envs.mk64`)
-``carracing``  Gymnasium's ``CarRacing-v3``, discrete (:mod:`kartrl.envs.carracing`)
-``gym:<id>``   any Gymnasium env with image observations and ``Discrete`` actions
-               (:mod:`kartrl.envs.gym_image`)
-=============  =====================================================================
-
-Whatever the kind, the agent gets the same thing: ``Box(0, 255, (H, W), uint8)`` grey frames
+The env kinds are the table of :mod:`kartrl.envs.registry`. Whatever the kind, the agent gets
+the same thing: ``Box(0, 255, (H, W), uint8)`` grey frames
 (:class:`~kartrl.envs.wrappers.GrayResize` of the env's screen; the simulator draws straight at
 ``(H, W)``, which looks the same), ``Discrete(n)`` actions, the Gymnasium 5-tuple step, and an
 ``info`` with the race protocol's keys ``finished``, ``dnf``, ``race_time``, ``landmark``,
@@ -32,10 +23,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from kartrl.envs.registry import ENV_KINDS, parse_env
 from kartrl.envs.wrappers import GrayResize
-from kartrl.errors import KartrlError
+from kartrl.errors import KartrlError, first_line
 
-ENV_KINDS = ("kart", "mk64", "carracing", "gym:<id>")
 DEFAULT_TRACK = "farm"
 DEFAULT_ACTION_SET = "paper"
 
@@ -57,12 +48,13 @@ def make_agent_env(
     """The env an agent trains, evaluates and races in, for any env kind.
 
     Args:
-        env: ``kart``, ``mk64``, ``carracing`` or ``gym:<id>`` (``<id>`` as
-            :func:`gymnasium.make` takes it, ``module:EnvName-vN`` included).
-        track: ``kart``: ``farm``, ``raceway``, ``mountain`` or a track JSON file; ``mk64``:
-            the same names (Moo Moo Farm, Luigi Raceway, Choco Mountain), any course or env id.
-            ``carracing`` draws its track from the seed and ``gym:<id>`` has none: for them a
-            track other than the default is an error rather than silently ignored.
+        env: an env kind of :data:`~kartrl.envs.registry.ENV_KINDS`: ``kart``, ``mk64``,
+            ``carracing`` or ``gym:<id>`` (``<id>`` as :func:`gymnasium.make` takes it,
+            ``module:EnvName-vN`` included).
+        track: for kinds with tracks: ``kart``: ``farm``, ``raceway``, ``mountain`` or a track
+            JSON file; ``mk64``: the same names (Moo Moo Farm, Luigi Raceway, Choco Mountain),
+            any course or env id. The other kinds have none: for them a track other than the
+            default is an error rather than silently ignored.
         obs_size: ``(height, width)`` of the observation.
         grayscale: grey ``(H, W)`` frames (the DRQN's input); ``False`` gives ``(H, W, 3)`` RGB.
         frame_skip: game frames each action is held for, one observation kept. ``kart``: game
@@ -70,12 +62,12 @@ def make_agent_env(
             its config); ``carracing`` and ``gym:<id>``: env steps. ``None``: the env's own
             (1 for ``kart``, ``carracing`` and ``gym:<id>``, the config's for ``mk64``).
         action_set: ``paper``, ``mk64`` or ``fine`` for the controller envs (``kart``,
-            ``mk64``); ``carracing`` and ``gym:<id>`` keep their own ``Discrete`` actions, and
-            a set other than the default is then an error.
+            ``mk64``); the other kinds keep their own ``Discrete`` actions, and a set other
+            than the default is then an error.
         seed: seeds the first ``reset`` and the action space (``mk64``: only the action space;
             the emulator cannot be seeded and each reset replays its menus).
         render_mode: ``"rgb_array"`` to record the env's full-size colour frames.
-        env_kwargs: any other argument of the env kind (``kart``:
+        env_kwargs: any other argument of the env kind's builder (``kart``:
             :class:`~kartrl.envs.sim.kart_env.KartEnv`; ``mk64``:
             :class:`~kartrl.envs.mk64.Mk64Env`; ``carracing``: ``CarRacing``; ``gym:<id>``:
             :func:`gymnasium.make` plus ``pixels_from_render`` and ``image_key`` of
@@ -89,9 +81,8 @@ def make_agent_env(
         KartrlError: an unknown env kind, track or action set, a bad argument, a missing
             dependency (one line, with what to install or read).
     """
-    kind, gym_id = _parse_kind(env)
+    kind, env_id = parse_env(env)
     size = _check_obs_size(obs_size)
-    kwargs = dict(env_kwargs or {})
     if frame_skip is not None:
         given = frame_skip
         try:
@@ -100,87 +91,39 @@ def make_agent_env(
             frame_skip = 0
         if frame_skip < 1:
             raise KartrlError(f"frame_skip must be a whole number of at least 1, got {given!r}")
-
-    if kind == "kart":
-        agent_env = _make_kart(track, size, grayscale, frame_skip, action_set, render_mode, kwargs)
-    else:
-        base = _make_base(kind, gym_id, track, frame_skip, action_set, render_mode, kwargs)
-        agent_env = GrayResize(base, size) if grayscale else _ColorResize(base, size)
-    if seed is not None:
-        if kind != "mk64":
-            agent_env.reset(seed=seed)
-        agent_env.action_space.seed(seed)
-    return agent_env
-
-
-def _make_kart(track, size, grayscale, frame_skip, action_set, render_mode, kwargs) -> gym.Env:
-    from kartrl.envs import make_env
-
-    try:
-        return make_env(
-            track,
-            obs_size=size,
-            grayscale=grayscale,
-            frame_skip=1 if frame_skip is None else frame_skip,
-            action_set=action_set,
-            render_mode=render_mode,
-            **kwargs,
+    label = kind.label(track, env_id)
+    if not kind.tracks and track != DEFAULT_TRACK:
+        raise KartrlError(f"{label} has no track to choose: --track applies to kart and mk64")
+    if not kind.action_sets and action_set not in (None, DEFAULT_ACTION_SET):
+        raise KartrlError(
+            f"{label} keeps its own discrete actions: action set {action_set!r} applies "
+            "to kart and mk64 only"
         )
-    except KartrlError:
-        raise
-    except (TypeError, ValueError) as exc:
-        raise KartrlError(f"kart env: {_first_line(exc)}") from None
 
-
-def _make_base(kind, gym_id, track, frame_skip, action_set, render_mode, kwargs) -> gym.Env:
-    """The env of a kind with its own (full-size) image observations and Discrete actions."""
-    if kind in ("carracing", "gym"):
-        label = "carracing" if kind == "carracing" else f"gym:{gym_id}"
-        if track != DEFAULT_TRACK:
-            raise KartrlError(f"{label} has no track to choose: --track applies to kart and mk64")
-        if action_set not in (None, DEFAULT_ACTION_SET):
-            raise KartrlError(
-                f"{label} keeps its own discrete actions: action set {action_set!r} applies "
-                "to kart and mk64 only"
-            )
+    args: dict[str, Any] = {"frame_skip": frame_skip, "render_mode": render_mode,
+                            **(env_kwargs or {})}  # fmt: skip
+    if kind.tracks:
+        args["track"] = track
+    if kind.action_sets:
+        args["action_set"] = action_set
+    if kind.draws_at_size:
+        args.update(obs_size=size, grayscale=grayscale)
+    build = kind.builder()
     try:
-        if kind == "mk64":
-            from kartrl.envs.mk64 import make_mk64
-
-            return make_mk64(
-                track,
-                action_set=action_set,
-                frame_skip=frame_skip,
-                render_mode=render_mode,
-                **kwargs,
-            )
-        if kind == "carracing":
-            from kartrl.envs.carracing import make_carracing
-
-            return make_carracing(frame_skip=frame_skip, render_mode=render_mode, **kwargs)
-        from kartrl.envs.gym_image import make_gym_image
-
-        return make_gym_image(gym_id, frame_skip=frame_skip, render_mode=render_mode, **kwargs)
+        base = build(env_id, **args) if kind.takes_id else build(**args)
     except KartrlError:
         raise
     except (TypeError, ValueError) as exc:  # e.g. an env_kwargs key the env does not take
-        raise KartrlError(f"{kind} env: {_first_line(exc)}") from None
-
-
-def _parse_kind(env: str) -> tuple[str, str | None]:
-    text = str(env).strip()
-    if text.lower().startswith("gym:"):
-        gym_id = text[4:].strip()
-        if not gym_id:
-            raise KartrlError("gym:<id> needs an env id after 'gym:', e.g. gym:CarRacing-v3")
-        return "gym", gym_id
-    kind = text.lower()
-    if kind not in ("kart", "mk64", "carracing"):
-        raise KartrlError(
-            f"unknown env {env!r}: choose kart, mk64, carracing or gym:<id> (a Gymnasium env "
-            "id with image observations and discrete actions)"
-        )
-    return kind, None
+        raise KartrlError(f"{kind.name} env: {first_line(exc)}") from None
+    if kind.draws_at_size:
+        agent_env = base
+    else:
+        agent_env = GrayResize(base, size) if grayscale else _ColorResize(base, size)
+    if seed is not None:
+        if kind.seedable:
+            agent_env.reset(seed=seed)
+        agent_env.action_space.seed(seed)
+    return agent_env
 
 
 def _check_obs_size(obs_size) -> tuple[int, int]:
@@ -194,11 +137,6 @@ def _check_obs_size(obs_size) -> tuple[int, int]:
             f"obs_size must be (height, width), each from 16 to 2048 pixels, got {obs_size!r}"
         )
     return h, w
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]
 
 
 class _ColorResize(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):

@@ -13,7 +13,7 @@ import gymnasium as gym
 
 from kartrl.envs.race_info import RaceInfo
 from kartrl.envs.wrappers import FrameSkip
-from kartrl.errors import KartrlError
+from kartrl.errors import KartrlError, first_line
 
 CARRACING_ID = "CarRacing-v3"
 CARRACING_FPS = 50  # CarRacing's physics and clock step 1/50 s per env step
@@ -85,16 +85,11 @@ def make_carracing(
         env = gym.make(CARRACING_ID, continuous=False, render_mode=render_mode, **env_kwargs)
     except (gym.error.DependencyNotInstalled, ImportError) as exc:
         raise KartrlError(
-            f"CarRacing needs Box2D and pygame ({_first_line(exc)}): {INSTALL_HINT}"
+            f"CarRacing needs Box2D and pygame ({first_line(exc)}): {INSTALL_HINT}"
         ) from None
     except (TypeError, ValueError, gym.error.Error) as exc:
-        raise KartrlError(f"cannot make {CARRACING_ID}: {_first_line(exc)}") from None
+        raise KartrlError(f"cannot make {CARRACING_ID}: {first_line(exc)}") from None
     env = CarRacingRaceInfo(env)
     if frame_skip is not None and int(frame_skip) > 1:
         env = FrameSkip(env, int(frame_skip))
     return env
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]

@@ -24,12 +24,7 @@ from gymnasium import spaces
 
 from kartrl.envs.race_info import RaceInfo
 from kartrl.envs.wrappers import FrameSkip
-from kartrl.errors import KartrlError
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]
+from kartrl.errors import KartrlError, first_line
 
 
 def is_image_space(space: gym.Space) -> bool:
@@ -86,7 +81,7 @@ def resolve_gym_id(env_id: str) -> str:
             importlib.import_module(module)
         except ImportError as exc:
             raise KartrlError(
-                f"gym:{env_id}: cannot import module {module!r} ({_first_line(exc)}); "
+                f"gym:{env_id}: cannot import module {module!r} ({first_line(exc)}); "
                 "install the package that provides it"
             ) from None
     if name not in gym.registry:
@@ -142,11 +137,11 @@ def make_gym_image(
     try:
         env = gym.make(name, render_mode=render_mode, **env_kwargs)
     except gym.error.DependencyNotInstalled as exc:
-        raise KartrlError(f"{label}: a dependency is missing: {_first_line(exc)}") from None
+        raise KartrlError(f"{label}: a dependency is missing: {first_line(exc)}") from None
     except ImportError as exc:
-        raise KartrlError(f"{label}: cannot import the env ({_first_line(exc)})") from None
+        raise KartrlError(f"{label}: cannot import the env ({first_line(exc)})") from None
     except (TypeError, ValueError, gym.error.Error) as exc:
-        raise KartrlError(f"{label}: cannot make the env: {_first_line(exc)}") from None
+        raise KartrlError(f"{label}: cannot make the env: {first_line(exc)}") from None
 
     try:
         if pixels_from_render:
@@ -211,4 +206,4 @@ def _render_observation(env: gym.Env, label: str) -> gym.Env:
     try:
         return gym.wrappers.AddRenderObservation(env, render_only=True)
     except (TypeError, ValueError) as exc:
-        raise KartrlError(f"{label}: render() gives no image: {_first_line(exc)}") from None
+        raise KartrlError(f"{label}: render() gives no image: {first_line(exc)}") from None

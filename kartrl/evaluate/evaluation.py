@@ -1,20 +1,22 @@
 """``kartrl eval``: a checkpoint's driving over N episodes at a chosen ε, kept in its run.
 
-The races are the race protocol's (:func:`kartrl.evaluate.race.race`: start jitter from
-``seed + i``); the summary adds spreads and rates and, when the checkpoint lives in a run
-folder, is appended to that run's ``run.h5/evaluations`` table.
+The races are the race protocol's (:func:`kartrl.evaluate.protocol.race`: start jitter from
+``seed + i``); the summary adds spreads and rates (:func:`~kartrl.evaluate.protocol.
+evaluation_row`) and, when the checkpoint lives in a run folder, is appended to that run's
+``run.h5/evaluations`` table.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
+from kartrl.evaluate.agents import DRQNAgent
+from kartrl.evaluate.protocol import RaceSummary, evaluation_row, race
+from kartrl.runs import RunStore
 
-from kartrl.evaluate.race import DRQNAgent, RaceSummary, race
+__all__ = ["Evaluation", "evaluate", "run_folder_of"]
 
 
 @dataclass
@@ -31,24 +33,9 @@ class Evaluation:
 
     def row(self) -> dict:
         """The ``evaluations`` table row (see :data:`kartrl.runs.EVAL_FIELDS`)."""
-        r = self.races.races
-        rewards = np.array([x.reward for x in r])
-        times = np.array(self.races.finished_times)
-        return {
-            "step": self.step,
-            "episodes": len(r),
-            "epsilon": self.epsilon,
-            "seed": self.seed,
-            "reward_mean": float(rewards.mean()),
-            "reward_std": float(rewards.std()),
-            "landmarks_mean": float(np.mean([x.landmarks for x in r])),
-            "laps_mean": float(np.mean([x.laps for x in r])),
-            "finish_rate": float(np.mean([x.finished for x in r])),
-            "dnf": self.races.dnf,
-            "race_time_mean": float(times.mean()) if len(times) else math.nan,
-            "race_time_std": float(times.std()) if len(times) else math.nan,
-            "wall_time": time.time(),
-        }
+        return evaluation_row(
+            self.races.races, step=self.step, epsilon=self.epsilon, seed=self.seed
+        )
 
     def to_dict(self) -> dict:
         row = {k: (None if isinstance(v, float) and math.isnan(v) else v)
@@ -84,7 +71,7 @@ def evaluate(
     """
     if not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must be between 0 and 1, got {epsilon}")
-    agent = DRQNAgent(checkpoint, epsilon=epsilon, seed=seed)
+    agent = DRQNAgent.load(checkpoint, epsilon=epsilon, seed=seed)
     ckpt = agent.checkpoint
     track = track or agent.config.env.track
     summary = race(agent, track, episodes=episodes, seed=seed, on_race=on_race)
@@ -92,7 +79,5 @@ def evaluate(
     result = Evaluation(str(ckpt.path), ckpt.step, track, epsilon, seed, summary,
                         str(folder) if folder and store else None)  # fmt: skip
     if folder is not None and store:
-        from kartrl.runs import RunStore
-
         RunStore.open(folder).append_evaluation(result.row())
     return result

@@ -12,6 +12,10 @@ from typing import Any
 
 import h5py
 
+from kartrl import __version__
+from kartrl.errors import first_line
+from kartrl.runs.errors import RunError
+
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows has no flock: one writer per run is assumed
@@ -34,11 +38,8 @@ def atomic_h5(
     the block leaves only the ``.tmp`` file, which readers never open.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    with _moved_into_place(tmp, path), h5py.File(tmp, "w") as f:
-        from kartrl import __version__
-
+    with _writing(path), _moved_into_place(tmp, path), h5py.File(tmp, "w") as f:
         f.attrs["kind"] = kind
         f.attrs["schema_version"] = int(schema_version)
         f.attrs["kartrl_version"] = __version__
@@ -60,13 +61,24 @@ def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
-    with open(path.with_name(path.name + ".lock"), "a") as lock:
+    with _writing(path), open(path.with_name(path.name + ".lock"), "a") as lock:
         if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)
         shutil.copyfile(path, tmp)
         with _moved_into_place(tmp, path), h5py.File(tmp, "a") as f:
             edit(f)
             _sync(f)
+
+
+@contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """Make the folder, and turn a failed write (a full disk, a read-only folder) into one
+    :class:`RunError` line; what was there before is left as it was."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        yield
+    except (OSError, RuntimeError) as exc:
+        raise RunError(f"cannot write {path}: {first_line(exc)}") from None
 
 
 @contextmanager

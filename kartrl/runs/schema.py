@@ -11,19 +11,22 @@ Run folder layout::
 
 Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
 
-    attrs   kind, schema_version, kartrl_version, config (JSON), n_actions, step,
-            counters (JSON), epsilon, rng_numpy (JSON of numpy's bit-generator state)
-    model/<state_dict key>          online network tensors
-    target/<state_dict key>         target network tensors
-    optimizer/state/<i>/<key>       optimiser per-parameter tensors; attrs param_groups (JSON)
+    attrs   kind, schema_version, kartrl_version, config (JSON), n_actions, step, epsilon,
+            rng_numpy (JSON of numpy's bit-generator state), complete (written last)
+    learner/online/<state_dict key>     online network tensors          (v3; v1-2: model/)
+    learner/target/<state_dict key>     target network tensors          (v3; v1-2: target/)
+    learner/optimizer/state/<i>/<key>   optimiser per-parameter tensors; attrs param_groups
+    learner attrs counters              JSON: updates, episodes, target syncs (v1-2: root)
     rng/torch                       torch CPU RNG state (uint8)
-    actor/<name>                    the episode in progress: obs frame, LSTM h and c; attr
-                                    ``actor`` (JSON): env state, episode reward/length (v2)
+    actor/<name>                    the acting state's arrays (frames, LSTM h and c); attr
+                                    ``actor`` (JSON): env states, episode reward/length (v2)
     attrs replay_snapshot           file name of the matching snapshot in ../snapshots (v2)
-    extra/<name>                    optional arrays
+
+Every dataset kartrl writes has a Fletcher-32 checksum (v3; see :mod:`kartrl.runs.h5safe`).
 
 Versions: 1 (kartrl 0.1.0 before resume): model, target, optimiser, counters, RNG — enough to
-race and evaluate, not to resume. 2: adds the actor state and the replay snapshot.
+race and evaluate, not to resume. 2: adds the actor state and the replay snapshot. 3: the
+learner's state as one group, checksums on every dataset. Every version is read.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ __all__ = [
     "EVAL_FIELDS",
 ]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 RUN_KIND = "kartrl.run"
 CHECKPOINT_KIND = "kartrl.checkpoint"
 SNAPSHOT_KIND = "kartrl.replay"
@@ -63,6 +66,7 @@ UPDATE_FIELDS: dict[str, type] = {
     "loss": np.float64,
     "mean_q": np.float64,  # mean Q(s, a) over the loss steps
     "td_error": np.float64,  # mean |TD error| over the loss steps
+    "grad_norm": np.float64,  # global gradient norm before clipping
     "lr": np.float64,
 }
 """Columns of ``run.h5/updates``."""

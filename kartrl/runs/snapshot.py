@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 
 from kartrl.runs.atomic import atomic_h5
-from kartrl.runs.errors import RunError
+from kartrl.runs.h5safe import members, open_kartrl_file, read_array, write_array
 from kartrl.runs.schema import SCHEMA_VERSION, SNAPSHOT_KIND
 
 __all__ = ["load_snapshot", "save_snapshot"]
@@ -38,38 +38,29 @@ def save_snapshot(path: str | Path, state: dict[str, Any], step: int) -> Path:
                 if value.ndim >= 3 and value.size > 0:  # frames: whole frames per chunk
                     chunks = (min(FRAME_CHUNK, value.shape[0]), *value.shape[1:])
                 compression = "lzf" if value.size > 1024 else None
-                f.create_dataset(key, data=value, chunks=chunks, compression=compression)
+                write_array(f, key, value, chunks=chunks, compression=compression)
             else:
                 scalars[key] = value.item() if isinstance(value, np.generic | np.ndarray) else value
         f.attrs["scalars"] = json.dumps(scalars)
     return path
 
 
+def _read_all(group: h5py.Group, path: Path, prefix: str, state: dict[str, Any]) -> None:
+    for name, obj in members(group, path):
+        key = f"{prefix}{name}"
+        if isinstance(obj, h5py.Group):
+            _read_all(obj, path, f"{key}/", state)
+        else:
+            state[key] = read_array(obj, path)
+
+
 def load_snapshot(path: str | Path) -> tuple[int, dict[str, Any]]:
-    """``(step, state)`` from a snapshot; :class:`RunError` if missing, cut off or foreign."""
+    """``(step, state)`` from a snapshot; :class:`RunError` if missing, cut off, damaged or
+    foreign (every dataset's dtype and size are checked before it is read)."""
     path = Path(path)
-    if not path.is_file():
-        raise RunError(f"replay snapshot {path} does not exist")
     state: dict[str, Any] = {}
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("kind") != SNAPSHOT_KIND:
-                raise RunError(f"{path} is not a kartrl replay snapshot")
-            version = int(f.attrs.get("schema_version", -1))
-            if not 2 <= version <= SCHEMA_VERSION:
-                raise RunError(f"{path}: unsupported snapshot schema version {version}")
-            if not f.attrs.get("complete", False):
-                raise RunError(f"{path}: snapshot is incomplete")
-
-            def visit(name, obj):
-                if isinstance(obj, h5py.Dataset):
-                    state[name] = obj[()]
-
-            f.visititems(visit)
-            state.update(json.loads(f.attrs["scalars"]))
-            step = int(f.attrs["step"])
-    except RunError:
-        raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise RunError(f"cannot read replay snapshot {path}: {exc}") from exc
+    with open_kartrl_file(path, SNAPSHOT_KIND, (2, SCHEMA_VERSION), "replay snapshot") as f:
+        _read_all(f, path, "", state)
+        state.update(json.loads(f.attrs["scalars"]))
+        step = int(f.attrs["step"])
     return step, state

@@ -1,15 +1,20 @@
 """``RunStore``: one folder per run, tables in ``run.h5``, checkpoints beside it.
 
-Rows are buffered in memory and appended to the resizable ``episodes/*`` and ``updates/*``
-datasets on :meth:`RunStore.flush` (automatically every ``flush_every`` seconds and on close).
-A flush never edits ``run.h5`` in place: it copies it, appends to the copy and renames the copy
-over it, so a crash at any moment leaves the previous complete file, and a reader (plots,
-``kartrl runs``) can open ``run.h5`` read-only at any time while training writes it.
+Rows are buffered in memory and appended to the resizable ``episodes/*``, ``updates/*`` and
+``evaluations/*`` datasets on :meth:`RunStore.flush` (automatically every ``flush_every``
+seconds and on close). A flush never edits ``run.h5`` in place: it copies it, appends to the
+copy and renames the copy over it, so a crash at any moment leaves the previous complete file,
+and a reader (plots, ``kartrl runs``) can open ``run.h5`` read-only at any time while training
+writes it.
+
+The store is a :class:`~kartrl.progress.Progress` receiver: the training loop reports episodes,
+updates and evaluations once, to a :class:`~kartrl.progress.Fanout` of the screen and the store.
 
 Checkpoints and replay snapshots are separate files written atomically (see
 :mod:`kartrl.runs.checkpoint` and :mod:`kartrl.runs.snapshot`), the snapshot first, then the
-checkpoint that names it, then the ``latest`` pointer; older snapshots are deleted only after
-that, so there is always one complete checkpoint + snapshot pair to resume from.
+checkpoint that names it, then the ``latest`` pointer. The newest ``keep`` pairs keep their
+snapshots, so a damaged newest pair still leaves an older one to resume from; older checkpoint
+files stay (they are small and can still be raced) without their snapshot.
 """
 
 from __future__ import annotations
@@ -24,10 +29,13 @@ import h5py
 import numpy as np
 
 from kartrl.config import Config
+from kartrl.progress import Progress
 from kartrl.runs.atomic import atomic_h5, rewrite_h5
 from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
 from kartrl.runs.errors import RunError
+from kartrl.runs.h5safe import members, open_kartrl_file, read_array
 from kartrl.runs.schema import (
+    CHECKPOINT_KIND,
     EPISODE_FIELDS,
     EVAL_FIELDS,
     RUN_KIND,
@@ -36,13 +44,42 @@ from kartrl.runs.schema import (
 )
 from kartrl.runs.snapshot import load_snapshot, save_snapshot
 
-__all__ = ["RunStore"]
+__all__ = ["ResumePoint", "RunStore"]
 
 _TABLES = {"episodes": EPISODE_FIELDS, "updates": UPDATE_FIELDS, "evaluations": EVAL_FIELDS}
 _MISSING = {np.int64: -1, np.float64: float("nan"), np.bool_: False}
 
 
-class RunStore:
+def _new_column(group: h5py.Group, name: str, dtype: type, rows: int) -> h5py.Dataset:
+    """A resizable, checksummed column; ``rows`` existing rows get the missing value."""
+    ds = group.create_dataset(name, shape=(rows,), maxshape=(None,), dtype=dtype,
+                              chunks=(1024,), fletcher32=True)  # fmt: skip
+    if rows:
+        ds[:] = _MISSING[dtype]
+    return ds
+
+
+def _not_resumable(path: Path, version: int) -> str:
+    return (f"{path.name} has schema version {version} and no replay snapshot: it can be raced "
+            "and evaluated but not resumed")  # fmt: skip
+
+
+class ResumePoint:
+    """Where a resume starts: a checkpoint with its replay state, or (``checkpoint is None``)
+    step 0 of a run killed before its first checkpoint. ``skipped`` says which newer pairs
+    could not be used, and why."""
+
+    def __init__(self, checkpoint: Checkpoint | None, replay_state: dict | None, skipped: list):
+        self.checkpoint = checkpoint
+        self.replay_state = replay_state
+        self.skipped: list[str] = skipped
+
+    @property
+    def step(self) -> int:
+        return 0 if self.checkpoint is None else self.checkpoint.step
+
+
+class RunStore(Progress):
     """A run folder. Use :meth:`create` for a new run and :meth:`open` for an existing one.
 
     Args:
@@ -62,6 +99,7 @@ class RunStore:
         self._last_flush = time.monotonic()
         self._config: Config | None = None
         self.schema_version = SCHEMA_VERSION
+        self.created = time.time()
 
     # --- creating and opening -------------------------------------------------------------
     @classmethod
@@ -76,8 +114,7 @@ class RunStore:
             for table, columns in _TABLES.items():
                 group = f.create_group(table)
                 for name, dtype in columns.items():
-                    group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
-                                         chunks=(1024,))  # fmt: skip
+                    _new_column(group, name, dtype, 0)
         store._config = config
         return store
 
@@ -87,22 +124,10 @@ class RunStore:
         store = cls(root, flush_every)
         if not store.path.is_file():
             raise RunError(f"{root} is not a run folder (no {cls.FILE})")
-        try:
-            with h5py.File(store.path, "r", locking=False) as f:
-                if f.attrs.get("kind") != RUN_KIND:
-                    raise RunError(f"{store.path} is not a kartrl run file")
-                version = int(f.attrs.get("schema_version", -1))
-                if not 1 <= version <= SCHEMA_VERSION:
-                    raise RunError(
-                        f"{store.path}: run schema version {version} is not readable by this "
-                        f"kartrl (it reads versions 1 to {SCHEMA_VERSION})"
-                    )
-                store.schema_version = version
-                store._config = Config.from_dict(json.loads(f.attrs["config"]))
-        except RunError:
-            raise
-        except (OSError, KeyError, ValueError) as exc:
-            raise RunError(f"cannot read {store.path}: {exc}") from exc
+        with open_kartrl_file(store.path, RUN_KIND, (1, SCHEMA_VERSION), "run") as f:
+            store.schema_version = int(f.attrs["schema_version"])
+            store._config = Config.from_dict(json.loads(f.attrs["config"]))
+            store.created = float(f.attrs.get("created", 0.0))
         return store
 
     def update_config(self, config: Config) -> None:
@@ -117,9 +142,22 @@ class RunStore:
 
     @property
     def config(self) -> Config:
-        """The config the run was created with."""
+        """The config the run was created with (or last updated to)."""
         assert self._config is not None
         return self._config
+
+    # --- Progress: what the training loop reports -------------------------------------------
+    def episode(self, row: dict[str, Any]) -> None:
+        self.append_episode(row)
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.append_update(row)
+
+    def evaluation(self, row: dict[str, Any]) -> None:
+        self.append_evaluation(row)
+
+    def finish(self) -> None:
+        self.flush()
 
     # --- tables ---------------------------------------------------------------------------
     def append_episode(self, row: dict[str, Any]) -> None:
@@ -155,12 +193,11 @@ class RunStore:
                 if not rows:
                     continue
                 group = f.require_group(table)  # files from before a table existed lack it
+                length = max((ds.shape[0] for ds in group.values()), default=0)
                 for name, dtype in _TABLES[table].items():
                     column = np.array([r.get(name, _MISSING[dtype]) for r in rows], dtype=dtype)
-                    if name not in group:
-                        group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype,
-                                             chunks=(1024,))  # fmt: skip
-                    ds = group[name]
+                    # a column newer than the file gets the missing value on its old rows
+                    ds = group[name] if name in group else _new_column(group, name, dtype, length)
                     n = ds.shape[0]
                     ds.resize((n + len(column),))
                     ds[n:] = column
@@ -181,22 +218,23 @@ class RunStore:
             for table in _TABLES:
                 if table not in f:
                     continue
-                steps = np.array(f[table]["step"])
-                keep = int(np.searchsorted(steps, step, side="right"))
+                keep = np.array(f[table]["step"]) <= step
                 for ds in f[table].values():
-                    ds.resize((keep,))
+                    ds[: int(keep.sum())] = np.array(ds)[keep]
+                    ds.resize((int(keep.sum()),))
 
         self._rewrite(cut)
 
     def read_table(self, table: str) -> dict[str, np.ndarray]:
-        """All rows of ``episodes`` or ``updates`` written so far, column by column."""
+        """All rows of a table (``episodes``, ``updates``, ``evaluations``) written so far,
+        column by column."""
         if table not in _TABLES:
             raise ValueError(f"unknown table {table!r}: expected one of {sorted(_TABLES)}")
         self.flush()
-        with h5py.File(self.path, "r", locking=False) as f:
+        with open_kartrl_file(self.path, RUN_KIND, (1, SCHEMA_VERSION), "run") as f:
             if table not in f:
                 return {name: np.zeros(0, dtype) for name, dtype in _TABLES[table].items()}
-            return {name: np.array(ds) for name, ds in f[table].items()}
+            return {name: read_array(ds, self.path) for name, ds in members(f[table], self.path)}
 
     # --- checkpoints ----------------------------------------------------------------------
     def checkpoint_path(self, step: int) -> Path:
@@ -208,13 +246,19 @@ class RunStore:
         return self.snapshot_dir / f"replay_{int(step):08d}.h5"
 
     def save_checkpoint(
-        self, step: int, *, replay_state: dict[str, Any] | None = None, **payload: Any
+        self,
+        step: int,
+        *,
+        replay_state: dict[str, Any] | None = None,
+        keep: int = 2,
+        **payload: Any,
     ) -> Path:
         """Write a checkpoint (arguments of :func:`save_checkpoint`) and point ``latest`` at it.
 
         With ``replay_state`` the replay snapshot for the same step is written first and named
-        in the checkpoint; once ``latest`` points at the new pair, older snapshots are removed.
-        Rows buffered so far are flushed first, so the tables are at least as new as it.
+        in the checkpoint; once ``latest`` points at the new pair, snapshots older than the
+        newest ``keep`` are removed. Rows buffered so far are flushed first, so the tables are
+        at least as new as it.
         """
         self.flush()
         snapshot = None
@@ -225,9 +269,8 @@ class RunStore:
         )
         self._write_pointer("latest", path)
         if snapshot is not None:
-            for old in self.snapshot_dir.glob("replay_*.h5"):
-                if old.name != snapshot:
-                    old.unlink()
+            for old in sorted(self.snapshot_dir.glob("replay_*.h5"))[: -max(1, keep)]:
+                old.unlink()
         return path
 
     def set_best(self, checkpoint: Path | None) -> None:
@@ -240,16 +283,21 @@ class RunStore:
     def _write_pointer(self, name: str, checkpoint: Path) -> None:
         """Atomically write the text file ``checkpoints/<name>`` naming ``checkpoint``."""
         tmp = self.checkpoint_dir / f"{name}.tmp"
-        tmp.write_text(Path(checkpoint).name + "\n")
-        os.replace(tmp, self.checkpoint_dir / name)
+        try:
+            tmp.write_text(Path(checkpoint).name + "\n")
+            os.replace(tmp, self.checkpoint_dir / name)
+        except OSError as exc:
+            raise RunError(f"cannot write {self.checkpoint_dir / name}: {exc.strerror}") from None
 
     def best_checkpoint(self) -> Path | None:
         """The checkpoint ``checkpoints/best`` names (see :mod:`kartrl.train.validation`)."""
         pointer = self.checkpoint_dir / "best"
         if not pointer.is_file():
             return None
-        path = self.checkpoint_dir / pointer.read_text().strip()
-        return path if path.is_file() else None
+        try:
+            return resolve_checkpoint(pointer)
+        except RunError:
+            return None
 
     def remove_temporaries(self) -> list[Path]:
         """Delete ``*.tmp`` files left by writes that were cut off (they are never read)."""
@@ -263,29 +311,65 @@ class RunStore:
         """Checkpoint files, oldest first."""
         return sorted(self.checkpoint_dir.glob("step_*.h5"))
 
-    def resume_point(self) -> tuple[Checkpoint, dict[str, Any]]:
+    def _headers(self):
+        """``(path, attrs or RunError)`` of every checkpoint, newest first (headers only)."""
+        for path in reversed(self.checkpoints()):
+            try:
+                with open_kartrl_file(
+                    path, CHECKPOINT_KIND, (1, SCHEMA_VERSION), "checkpoint"
+                ) as f:
+                    yield path, dict(f.attrs)
+            except RunError as exc:
+                yield path, exc
+
+    def progress(self) -> int:
+        """Env steps of the newest checkpoint that opens (0 when there is none)."""
+        for _, attrs in self._headers():
+            if not isinstance(attrs, RunError):
+                return int(attrs["step"])
+        return 0
+
+    def check_resumable(self) -> None:
+        """Raise :class:`RunError` when checkpoints exist but none names a replay snapshot
+        that is there (a look at the headers; :meth:`resume_point` reads the pair)."""
+        problems = []
+        for path, attrs in self._headers():
+            if isinstance(attrs, RunError):
+                problems.append(str(attrs))
+                continue
+            version, snapshot = int(attrs["schema_version"]), attrs.get("replay_snapshot")
+            if version < 2 or snapshot is None:
+                problems.append(_not_resumable(path, version))
+            elif not (self.snapshot_dir / str(snapshot)).is_file():
+                problems.append(f"{path.name}: its replay snapshot {snapshot} is missing")
+            else:
+                return
+        if problems:
+            raise RunError(f"{self.root}: nothing to resume from: {problems[0]}")
+
+    def resume_point(self) -> ResumePoint:
         """The newest checkpoint that can be resumed from, with its replay snapshot's state.
 
-        Checkpoints that cannot be read (cut off, corrupt) or whose snapshot is missing or
-        unreadable are passed over for the one before; :class:`RunError` says why none fits.
+        Checkpoints that cannot be read (cut off, damaged) or whose snapshot is missing or
+        unreadable are passed over for the one before, and named in ``skipped``. A run with no
+        checkpoint at all resumes from step 0; :class:`RunError` when checkpoints exist but
+        none can be resumed from.
         """
         problems = []
         for path in reversed(self.checkpoints()):
             try:
                 ckpt = load_checkpoint(path)
                 if ckpt.schema_version < 2 or ckpt.replay_snapshot is None:
-                    raise RunError(
-                        f"{path.name} has schema version {ckpt.schema_version} and no replay "
-                        "snapshot: it can be raced and evaluated but not resumed"
-                    )
+                    raise RunError(_not_resumable(path, ckpt.schema_version))
                 step, state = load_snapshot(self.snapshot_dir / ckpt.replay_snapshot)
                 if step != ckpt.step:
                     raise RunError(f"{ckpt.replay_snapshot} is for step {step}, not {ckpt.step}")
-                return ckpt, state
+                return ResumePoint(ckpt, state, problems)
             except RunError as exc:
                 problems.append(str(exc))
-        detail = f": {problems[0]}" if problems else " (no checkpoints yet)"
-        raise RunError(f"{self.root}: nothing to resume from{detail}")
+        if not problems:
+            return ResumePoint(None, None, [])
+        raise RunError(f"{self.root}: nothing to resume from: {problems[0]}")
 
     def latest_checkpoint(self) -> Path | None:
         """The newest complete checkpoint, or ``None``."""

@@ -5,12 +5,16 @@ Reads only: safe on a run that is training (``run.h5`` is replaced atomically by
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from kartrl.envs.registry import env_label
+from kartrl.runs.checkpoint import load_checkpoint, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.store import RunStore
 
@@ -23,6 +27,39 @@ def find_runs(folder: str | Path) -> list[Path]:
     if not folder.is_dir():
         raise RunError(f"{folder} is not a folder")
     return sorted(p for p in folder.iterdir() if (p / RunStore.FILE).is_file())
+
+
+def newest_run(folder: str | Path = "runs", track: str | None = None) -> Path | None:
+    """The most recently created DRQN run in ``folder`` (on ``track`` when given) that has a
+    checkpoint, or ``None``; runs that cannot be read are passed over."""
+    try:
+        candidates = find_runs(folder)
+    except RunError:
+        return None
+    found = []
+    for path in candidates:
+        try:
+            store = RunStore.open(path)
+        except RunError:
+            continue
+        if track is not None and store.config.env.track != track:
+            continue
+        if store.latest_checkpoint() is not None:
+            found.append((store.created, path))
+    return max(found)[1] if found else None
+
+
+def race_checkpoint(run: str | Path) -> Path:
+    """The checkpoint of a run to race: ``checkpoints/best`` when the run has one, else its
+    latest (:class:`RunError` when it has neither)."""
+    store = RunStore.open(run)
+    best = store.best_checkpoint()
+    if best is not None:
+        return best
+    latest = store.latest_checkpoint()
+    if latest is None:
+        raise RunError(f"{run} has no checkpoint yet")
+    return latest
 
 
 def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
@@ -44,10 +81,11 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
 
     return {
         "run": str(path),
-        "track": cfg.env.track,
+        "kind": "drqn",
+        "track": env_label(cfg.env.kind, cfg.env.track),
         "preset": cfg.preset,
         "schema_version": store.schema_version,
-        "total_steps": cfg.train.total_steps,
+        "total_steps": cfg.run.total_steps,
         "steps": int(
             max(
                 episodes["step"].max(initial=0),
@@ -71,6 +109,13 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
     }
 
 
+def export_paths(out: str | Path) -> dict[str, Path]:
+    """The files :func:`export_model` writes for ``out``: the model, its run tables, its log."""
+    out = Path(out)
+    stem = out.with_suffix("")
+    return {"model": out, "run": Path(f"{stem}.run.h5"), "log": Path(f"{stem}.log.json")}
+
+
 def export_model(
     run: str | Path,
     out: str | Path,
@@ -82,21 +127,15 @@ def export_model(
     Writes ``out`` (a copy of the checkpoint: the run's latest unless given), ``<out stem>.run.h5``
     (a copy of ``run.h5``: config, episodes, updates, evaluations) and ``<out stem>.log.json``
     (the run summary, which checkpoint it is, and ``evaluation`` when given). Copies go through
-    temporary files, so a cut-off export never leaves a half model.
+    temporary files, so a cut-off export never leaves a half model. Existing files are
+    replaced: callers that must not overwrite check :func:`export_paths` first.
     """
-    import json
-    import shutil
-
-    from kartrl.runs.checkpoint import load_checkpoint, resolve_checkpoint
-
     run = Path(run)
     info = summarize_run(run)
     source = resolve_checkpoint(checkpoint if checkpoint is not None else run)
     ckpt = load_checkpoint(source)  # refuses damaged or foreign files before anything is written
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stem = out.with_suffix("")
-    paths = {"model": out, "run": Path(f"{stem}.run.h5"), "log": Path(f"{stem}.log.json")}
+    paths = export_paths(out)
+    paths["model"].parent.mkdir(parents=True, exist_ok=True)
     log = {"source_run": str(run), "checkpoint": source.name, "step": ckpt.step, **info,
            "evaluation": evaluation}  # fmt: skip
     for target, copy_from in ((paths["model"], source), (paths["run"], run / RunStore.FILE)):

@@ -20,6 +20,7 @@ import torch
 from kartrl.envs.state import get_env_state, set_env_state
 from kartrl.model import DRQN
 from kartrl.replay.buffer import SequenceReplay
+from kartrl.train.policy import epsilon_greedy
 
 __all__ = ["Actor", "StepResult", "as_frame"]
 
@@ -128,10 +129,7 @@ class Actor:
             self.policy.eval()
         frame = torch.from_numpy(self.obs).to(self.device)
         q, self.state = self.policy.step(frame, self.state)
-        if self.rng.random() < epsilon:
-            action = int(self.rng.integers(self.n_actions))
-        else:
-            action = int(q[0].argmax())
+        action = epsilon_greedy(q[0], epsilon, self.rng)
         obs, reward, terminated, truncated, info = self.env.step(action)
         reward = float(reward)
         next_frame = as_frame(obs, self.obs_shape)
@@ -158,12 +156,13 @@ class Actor:
         return StepResult(reward, True, row, info)
 
     def state_dict(self) -> dict[str, Any]:
-        """The episode in progress, for an exact resume: the env's state (when the env can be
-        frozen, see :mod:`kartrl.envs.state`), the current frame, the LSTM state and the
-        episode's running reward and length. Arrays stay numpy; everything else is JSON-able."""
-        env_state = get_env_state(self.env) if self.obs is not None else None
-        if env_state is None:
-            return {"in_episode": False}
+        """What an exact resume needs: the env's state (when the env can be frozen, see
+        :mod:`kartrl.envs.state`), also between episodes, where it holds the random state the
+        next start is drawn from; and, inside an episode, the current frame, the LSTM state and
+        the episode's running reward and length. Arrays stay numpy; the rest is JSON-able."""
+        env_state = get_env_state(self.env)
+        if env_state is None or self.obs is None:
+            return {"in_episode": False, "env": env_state}
         h, c = self.state
         return {
             "in_episode": True,
@@ -177,12 +176,13 @@ class Actor:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Continue the episode saved by :meth:`state_dict`; without one, the next
-        :meth:`step` starts a new episode."""
+        """Continue where :meth:`state_dict` was taken: inside the episode, or (between
+        episodes, or for an env that cannot be frozen) with a new episode at the next step."""
+        if state.get("env") is not None:
+            set_env_state(self.env, state["env"])
         if not state.get("in_episode"):
             self.obs = None
             return
-        set_env_state(self.env, state["env"])
         self.obs = as_frame(state["obs"], self.obs_shape)
         self.state = (
             torch.as_tensor(state["h"]).to(self.device),

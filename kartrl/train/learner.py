@@ -23,25 +23,16 @@ import torch
 import torch.nn.functional as F
 
 from kartrl.config import Config
+from kartrl.machine import resolve_device
 from kartrl.model import DRQN, build_model
 from kartrl.replay.batch import SequenceBatch
 
 __all__ = [
     "Learner",
     "UpdateResult",
-    "resolve_device",
     "sequence_targets",
     "sequence_loss",
 ]
-
-
-def resolve_device(name: str) -> torch.device:
-    """``cpu``, ``cuda`` or ``auto`` (cuda when available) as a :class:`torch.device`."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("train.device=cuda but no CUDA device is available")
-    return torch.device(name)
 
 
 def sequence_targets(
@@ -128,20 +119,22 @@ class UpdateResult:
 
 
 class Learner:
-    """Owns the online and target networks and the optimiser.
+    """Owns the online and target networks, the optimiser and their counters.
+
+    Its whole state is one nested dict, :meth:`state_dict` (after Acme's ``TrainingState``):
+    checkpoints save and restore it as one group, and nothing outside reaches into its parts.
+    The network to act with is :attr:`policy`.
 
     Args:
-        cfg: the full config (model, train sections are used).
+        cfg: the full config (its model and learner sections are used).
         n_actions: size of the discrete action space.
-        device: overrides ``cfg.train.device``.
+        device: overrides ``cfg.run.device``.
     """
 
     def __init__(self, cfg: Config, n_actions: int, device: torch.device | str | None = None):
         self.cfg = cfg
         self.n_actions = n_actions
-        self.device = (
-            torch.device(device) if device is not None else resolve_device(cfg.train.device)
-        )
+        self.device = torch.device(device) if device is not None else resolve_device(cfg.run.device)
         self.online: DRQN = build_model(cfg.obs_shape, n_actions, cfg.model).to(self.device)
         self.target: DRQN = copy.deepcopy(self.online)
         self.target.eval().requires_grad_(False)
@@ -151,8 +144,13 @@ class Learner:
         self.target_syncs = 0
         self._last_sync = 0  # value of the sync unit's counter at the last copy
 
+    @property
+    def policy(self) -> DRQN:
+        """The network actors act with (in one process: the online network itself)."""
+        return self.online
+
     def _make_optimizer(self) -> torch.optim.Optimizer:
-        t = self.cfg.train
+        t = self.cfg.learner
         params = self.online.parameters()
         if t.optimizer == "rmsprop":
             return torch.optim.RMSprop(params, lr=t.lr, alpha=t.rmsprop_alpha, eps=t.optim_eps)
@@ -166,7 +164,7 @@ class Learner:
         self.target_syncs += 1
 
     def _maybe_sync(self, unit: str) -> None:
-        t = self.cfg.train
+        t = self.cfg.learner
         if t.target_update_unit != unit:
             return
         count = self.updates if unit == "updates" else self.episodes
@@ -189,7 +187,7 @@ class Learner:
 
     def update(self, batch: SequenceBatch) -> UpdateResult:
         """One gradient step on ``batch``."""
-        t = self.cfg.train
+        t = self.cfg.learner
         batch = batch.to(self.device)
         self.online.train()
         q, q_target = self.q_values(batch)
@@ -227,7 +225,7 @@ class Learner:
             )
 
     def counters(self) -> dict[str, int]:
-        """Plain counters for checkpoints."""
+        """The learner's counters (part of :meth:`state_dict`)."""
         return {
             "updates": self.updates,
             "episodes": self.episodes,
@@ -245,7 +243,7 @@ class Learner:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore from :meth:`state_dict` (or a loaded checkpoint's pieces)."""
+        """Restore from :meth:`state_dict` (a checkpoint's ``learner_state``)."""
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
         if state.get("optimizer") is not None:

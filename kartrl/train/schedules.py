@@ -22,9 +22,9 @@ class LinearSchedule:
         return self.start + frac * (self.end - self.start)
 
 
-def epsilon_schedule(train_cfg) -> LinearSchedule:
-    """The exploration schedule of a :class:`~kartrl.config.TrainConfig` (per env step)."""
-    return LinearSchedule(train_cfg.eps_start, train_cfg.eps_end, train_cfg.eps_decay_steps)
+def epsilon_schedule(explore) -> LinearSchedule:
+    """The exploration schedule of a :class:`~kartrl.config.ExploreConfig` (per env step)."""
+    return LinearSchedule(explore.eps_start, explore.eps_end, explore.eps_decay_steps)
 
 
 def beta_schedule(replay_cfg, total_steps: int) -> LinearSchedule:

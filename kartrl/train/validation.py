@@ -2,9 +2,9 @@
 
 Q-learning's greedy policy can change a lot between checkpoints of one run (see
 ``docs/training.md``), so the last checkpoint is not always the one to keep. With
-``train.eval_episodes > 0`` the loop races the online network greedily (epsilon 0) for that many
+``run.eval_episodes > 0`` the loop races the online network greedily (epsilon 0) for that many
 episodes at every checkpoint step, on a separate env from the same factory, with episode ``i``
-reset with seed ``train.eval_seed + i`` (kept apart from ``kartrl eval``'s default seeds, so a
+reset with seed ``run.eval_seed + i`` (kept apart from ``kartrl eval``'s default seeds, so a
 final check on those seeds is not the data the choice was made on). Each result is a row of the
 run's ``evaluations`` table, and ``checkpoints/best`` names the checkpoint whose evaluation ranks
 highest: most races finished, then the highest mean env reward (for the built-in simulator
@@ -16,14 +16,13 @@ as one without; on resume the pointer is recomputed from the evaluation rows tha
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from kartrl.evaluate.protocol import evaluation_row, run_episode
 from kartrl.model import DRQN
 from kartrl.train.policy import RecurrentPolicy
 
@@ -39,36 +38,8 @@ def greedy_evaluation(model: DRQN, env: gym.Env, episodes: int, seed: int, step:
     keeps it.
     """
     policy = RecurrentPolicy(model)
-    rewards, landmarks, laps, finished, times = [], [], [], [], []
-    for i in range(episodes):
-        obs, info = env.reset(seed=seed + i)
-        policy.reset()
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy.act(obs))
-            total += float(reward)
-            done = terminated or truncated
-        rewards.append(total)
-        landmarks.append(float(info.get("landmark", math.nan)))
-        laps.append(float(info.get("laps_completed", math.nan)))
-        finished.append(bool(info.get("finished", False)))
-        if finished[-1] and "race_time" in info:
-            times.append(float(info["race_time"]))
-    return {
-        "step": int(step),
-        "episodes": int(episodes),
-        "epsilon": 0.0,
-        "seed": int(seed),
-        "reward_mean": float(np.mean(rewards)),
-        "reward_std": float(np.std(rewards)),
-        "landmarks_mean": float(np.mean(landmarks)),
-        "laps_mean": float(np.mean(laps)),
-        "finish_rate": float(np.mean(finished)),
-        "dnf": int(episodes - sum(finished)),
-        "race_time_mean": float(np.mean(times)) if times else math.nan,
-        "race_time_std": float(np.std(times)) if times else math.nan,
-        "wall_time": time.time(),
-    }
+    records = [run_episode(policy, env, seed + i) for i in range(episodes)]
+    return evaluation_row(records, step=step, epsilon=0.0, seed=seed)
 
 
 def rank(row: Mapping[str, Any]) -> tuple[float, float]:

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from matplotlib.figure import Figure
 
 from kartrl.errors import KartrlError
 
@@ -174,7 +175,6 @@ def plot_curves(
     Raises:
         KartrlError: no runs, or a run without episodes.
     """
-    from matplotlib.figure import Figure
 
     if not runs:
         raise KartrlError("no runs to plot")

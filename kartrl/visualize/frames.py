@@ -14,9 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
+from kartrl.baselines import ExpertDriver
 from kartrl.config import Config
+from kartrl.envs.actions import action_set
+from kartrl.envs.factory import make_env_factory
 from kartrl.errors import KartrlError
+from kartrl.evaluate.protocol import run_episode
+from kartrl.runs import resolve_checkpoint
 from kartrl.shipped import MODELS_DIRS
+from kartrl.train.policy import RecurrentPolicy
 
 __all__ = ["DEFAULT_CHECKPOINTS", "DRIVERS", "Drive", "drive", "find_checkpoint", "spread"]
 
@@ -33,8 +39,6 @@ def find_checkpoint(checkpoint: str | Path | None) -> Path:
     Raises:
         KartrlError: nothing found.
     """
-    from kartrl.runs import resolve_checkpoint
-
     if checkpoint is not None:
         return resolve_checkpoint(checkpoint)
     for candidate in DEFAULT_CHECKPOINTS:
@@ -54,10 +58,8 @@ def with_track(cfg: Config, track: str | None) -> Config:
 
 
 def make_drive_env(cfg: Config):
-    """The env a checkpoint was trained in (same preprocessing), without start jitter, so
-    every drive from a seed starts on the centre line and is reproducible."""
-    from kartrl.train.loop import make_env_factory
-
+    """The env a checkpoint was trained in (same preprocessing), without start jitter where the
+    env has it, so every drive from a seed starts on the centre line and is reproducible."""
     return make_env_factory(cfg, start_jitter=False)()
 
 
@@ -78,6 +80,25 @@ class Drive:
     driver: str
 
 
+class ExpertOnActions:
+    """The expert (pure pursuit on the true pose, half stick), its controller rounded to the
+    nearest of the env's discrete actions: a driver of the race protocol."""
+
+    name = "expert"
+
+    def __init__(self, vectors: np.ndarray):
+        self.vectors = vectors
+        self.expert: ExpertDriver | None = None
+
+    def reset(self, env) -> None:
+        sim = env.unwrapped
+        self.expert = ExpertDriver(sim.track, sim.params, max_stick=0.5)
+        self.expert.reset()
+
+    def act(self, obs, info) -> int:
+        return nearest_action(self.expert.act(info["pose"]), self.vectors)
+
+
 def drive(model, cfg: Config, steps: int = 300, driver: str = "policy", seed: int = 0) -> Drive:
     """Drive ``steps`` agent steps in ``cfg``'s env (a new race whenever one ends).
 
@@ -93,43 +114,25 @@ def drive(model, cfg: Config, steps: int = 300, driver: str = "policy", seed: in
         raise ValueError(f"unknown driver {driver!r}: choose one of {', '.join(DRIVERS)}")
     if steps < 1:
         raise ValueError(f"steps must be at least 1, got {steps}")
-    from kartrl.envs.actions import action_set
-    from kartrl.train.policy import RecurrentPolicy
+    if driver == "policy":
+        agent = RecurrentPolicy(model, epsilon=0.0)
+    else:
+        agent = ExpertOnActions(action_set(cfg.env.action_set)[1])
+    frames, actions = [], []
+
+    def keep(obs, action, reward, info) -> None:
+        frames.append(np.asarray(obs, np.uint8))
+        actions.append(action)
 
     env = make_drive_env(cfg)
-    policy = RecurrentPolicy(model, epsilon=0.0)
-    _, vectors = action_set(cfg.env.action_set)
-    frames, actions = [], []
     try:
-        obs, info = env.reset(seed=seed)
         race = 0
-        expert = _expert(env) if driver == "expert" else None
-        policy.reset()
         while len(frames) < steps:
-            frames.append(np.asarray(obs, np.uint8))
-            if expert is None:
-                action = policy.act(obs)
-            else:
-                action = nearest_action(expert.act(info["pose"]), vectors)
-            actions.append(action)
-            obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                race += 1
-                obs, info = env.reset(seed=seed + race)
-                policy.reset()
-                expert = _expert(env) if driver == "expert" else None
+            run_episode(agent, env, seed + race, on_step=keep, max_steps=steps - len(frames))
+            race += 1
     finally:
         env.close()
     return Drive(np.stack(frames), np.asarray(actions), cfg.env.track, driver)
-
-
-def _expert(env):
-    from kartrl.baselines import ExpertDriver
-
-    sim = env.unwrapped
-    expert = ExpertDriver(sim.track, sim.params, max_stick=0.5)
-    expert.reset()
-    return expert
 
 
 def spread(count: int, n: int) -> np.ndarray:

@@ -20,11 +20,16 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kartrl.envs import TRACKS
+from kartrl.errors import KartrlError
+from kartrl.runs import load_checkpoint
+from kartrl.visualize.curves import plot_curves, read_run
 from kartrl.visualize.deconv import BN_MODES, LAYERS, layer_index
+from kartrl.visualize.frames import DRIVERS, drive, find_checkpoint, spread, with_track
+from kartrl.visualize.sheet import analyse_layer, contact_sheet, layer_pictures
+from kartrl.visualize.streams import plot_streams, record_streams
 
 __all__ = ["VisualizeResult", "make_report", "parse_layers"]
-
-TRACKS = ("farm", "raceway", "mountain")
 
 
 def parse_layers(spec: str) -> list[str]:
@@ -100,9 +105,6 @@ def make_report(
     Raises:
         KartrlError, ValueError: bad input, before anything is written.
     """
-    from kartrl.errors import KartrlError
-    from kartrl.visualize.curves import plot_curves, read_run
-    from kartrl.visualize.frames import DRIVERS, find_checkpoint
 
     # --- check everything cheap before the slow parts ----------------------------------
     layer_names = parse_layers(layers)
@@ -121,8 +123,6 @@ def make_report(
     deconv = checkpoint is not None or not tables
     ckpt = None
     if deconv or streams:
-        from kartrl.runs import load_checkpoint
-
         ckpt = load_checkpoint(find_checkpoint(checkpoint))
 
     out = Path(out)
@@ -160,8 +160,6 @@ def make_report(
 
 
 def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, seed, bn, result):
-    from kartrl.visualize.frames import drive, spread, with_track
-    from kartrl.visualize.sheet import analyse_layer, contact_sheet, layer_pictures
 
     cfg = with_track(ckpt.config, track)
     drove = drive(ckpt.model, cfg, steps=steps, driver=driver, seed=seed)
@@ -191,8 +189,6 @@ def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, 
 
 
 def _streams(ckpt, track, seed, out, result) -> str:
-    from kartrl.visualize.frames import with_track
-    from kartrl.visualize.streams import plot_streams, record_streams
 
     race = record_streams(ckpt.model, with_track(ckpt.config, track), seed=seed)
     plot_streams(race, out / "streams.png")

@@ -21,6 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
+from matplotlib.figure import Figure
+
+from kartrl.visualize.deconv import record, top_reconstructions
 
 __all__ = [
     "FramePicture",
@@ -72,7 +76,6 @@ def heat_overlay(frame: np.ndarray, heat: np.ndarray, strength: float = 0.75) ->
     The heat is scaled to [0, 1] by its maximum and coloured with ``inferno``; its own value is
     the blend weight, so cold areas show the frame.
     """
-    from matplotlib import colormaps
 
     frame = np.asarray(frame)
     grey = frame / 255.0 if frame.dtype == np.uint8 else frame.astype(np.float64)
@@ -116,7 +119,6 @@ def analyse_layer(
     model, frames: np.ndarray, steps: np.ndarray, layer: str, top: int, bn: str = "skip"
 ) -> LayerAnalysis:
     """Feature maps of ``layer`` and deconvolutions of each frame's ``top`` strongest channels."""
-    from kartrl.visualize.deconv import record, top_reconstructions
 
     trace = record(model, frames, upto=layer)
     channels, values, recons = top_reconstructions(model, trace, layer, top, bn=bn)
@@ -133,7 +135,6 @@ def analyse_layer(
 
 def frame_picture(analysis: LayerAnalysis, n: int, path: str | Path, title: str = "") -> Path:
     """The PNG of frame ``n``: input, feature maps, overlay, and the K deconvolutions."""
-    from matplotlib.figure import Figure
 
     a = analysis
     frame, maps, recons = a.frames[n], a.maps[n], a.recons[n]
@@ -189,7 +190,6 @@ def layer_pictures(analysis: LayerAnalysis, out: str | Path, title: str = "") ->
 
 def contact_sheet(analysis: LayerAnalysis, path: str | Path, title: str = "") -> Path:
     """All frames on one page, a row each: input, overlay, then the K deconvolutions."""
-    from matplotlib.figure import Figure
 
     a = analysis
     n, k = a.recons.shape[:2]

@@ -15,8 +15,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
+from matplotlib.figure import Figure
 
 from kartrl.config import Config
+from kartrl.envs.actions import ACTION_SETS
+from kartrl.evaluate.protocol import run_episode
+from kartrl.visualize.frames import make_drive_env
 
 __all__ = ["RaceStreams", "entropy", "key_moments", "plot_streams", "record_streams"]
 
@@ -62,50 +67,60 @@ class RaceStreams:
 
 def action_names(cfg: Config, n_actions: int) -> list[str]:
     """The names of the config's action set (``a0, a1, ..`` if they do not fit)."""
-    from kartrl.envs.actions import ACTION_SETS
-
     names = [name for name, _ in ACTION_SETS.get(cfg.env.action_set, [])]
     return names if len(names) == n_actions else [f"a{i}" for i in range(n_actions)]
 
 
+class StreamsDriver:
+    """Drives greedily by the network's Q and keeps, every step, the streams Q is made of
+    (:meth:`kartrl.model.DRQN.streams`): a driver of the race protocol."""
+
+    name = "drqn"
+
+    def __init__(self, model):
+        self.model = model.eval()
+        self.device = next(model.parameters()).device
+        self.parts: dict[str, list[np.ndarray]] = {}
+        self.state = None
+
+    def reset(self, env) -> None:
+        self.state = self.model.initial_state(1, self.device)
+
+    def act(self, obs, info) -> int:
+        frame = torch.as_tensor(np.asarray(obs)).to(self.device)
+        out, self.state = self.model.streams(frame.view(1, 1, *frame.shape), self.state)
+        for key, value in out.items():
+            self.parts.setdefault(key, []).append(value[0, 0].cpu().numpy())
+        return int(out["q"][0, 0].argmax())
+
+
 def record_streams(model, cfg: Config, seed: int = 0, max_steps: int = 3000) -> RaceStreams:
     """Race ``model`` greedily once in ``cfg``'s env (its track) and record its streams."""
-    import torch
+    driver = StreamsDriver(model)
+    frames, actions, rewards = [], [], []
 
-    from kartrl.visualize.frames import make_drive_env
+    def keep(obs, action, reward, info) -> None:
+        frames.append(np.asarray(obs, np.uint8))
+        actions.append(action)
+        rewards.append(reward)
 
     env = make_drive_env(cfg)
-    device = next(model.parameters()).device
-    model.eval()
-    parts: dict[str, list[np.ndarray]] = {}
-    frames, actions, rewards = [], [], []
-    info: dict = {}
     try:
-        obs, info = env.reset(seed=seed)
-        state = model.initial_state(1, device)
-        for _ in range(max_steps):
-            frame = torch.as_tensor(np.asarray(obs)).to(device)
-            out, state = model.streams(frame.view(1, 1, *frame.shape), state)
-            for key, value in out.items():
-                parts.setdefault(key, []).append(value[0, 0].cpu().numpy())
-            action = int(out["q"][0, 0].argmax())
-            frames.append(np.asarray(obs, np.uint8))
-            actions.append(action)
-            obs, reward, terminated, truncated, info = env.step(action)
-            rewards.append(float(reward))
-            if terminated or truncated:
-                break
+        record = run_episode(driver, env, seed, on_step=keep, max_steps=max_steps)
         frame_skip = getattr(env.unwrapped, "frame_skip", cfg.env.frame_skip)
     finally:
         env.close()
+    race_time = record.race_time
+    if not np.isfinite(race_time):
+        race_time = len(actions) * frame_skip / 30.0
     return RaceStreams(
-        streams={k: np.stack(v) for k, v in parts.items()},
+        streams={k: np.stack(v) for k, v in driver.parts.items()},
         actions=np.asarray(actions),
         frames=np.stack(frames),
         action_names=action_names(cfg, model.n_actions),
         dt=frame_skip / 30.0,
-        finished=bool(info.get("finished", False)),
-        race_time=float(info.get("race_time", len(actions) * frame_skip / 30.0)),
+        finished=record.finished,
+        race_time=race_time,
         head=cfg.model.head,
         rewards=np.asarray(rewards),
     )
@@ -147,8 +162,6 @@ def key_moments(streams: dict[str, np.ndarray], count: int = 6, min_gap: int = 5
 
 def plot_streams(race: RaceStreams, path: str | Path, moments: int = 6) -> list[int]:
     """Draw the race's streams into the PNG ``path``; returns the steps shown as thumbnails."""
-    from matplotlib.figure import Figure
-
     keys = [k for k in ("a", "v", "advantage", "q") if k in race.streams]
     picks = key_moments(race.streams, moments)
     t = race.times

@@ -10,7 +10,7 @@ A :class:`SupervisedConfig` has five sections:
 
 Presets: ``cpu`` (default; 1-3 minutes per track on one core) and ``tiny`` (seconds, for
 tests). Overrides are ``"section.field=value"`` strings, or a bare ``"field=value"`` when the
-field name is unique, exactly as in :mod:`kartrl.config` (its value parser is reused).
+field name is unique: the config engine of :mod:`kartrl.config.engine`, shared with the DRQN.
 
 Example::
 
@@ -20,12 +20,9 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
-import typing
 from dataclasses import dataclass, field
-from typing import Any
 
-from kartrl.config import _parse, check_choices, sections_from_dict  # shared with the DRQN config
+from kartrl.config.engine import SectionedConfig, check_rules, choice
 
 __all__ = [
     "SupervisedConfig",
@@ -160,12 +157,8 @@ class SupTrainConfig:
     torch_threads: int = 1
 
 
-_SECTIONS = ("env", "model", "data", "dagger", "train")
-_CHOICES = {("dagger", "select"): ("best", "last")}
-
-
 @dataclass
-class SupervisedConfig:
+class SupervisedConfig(SectionedConfig):
     """The full configuration of a supervised run; ``preset`` records where it started."""
 
     preset: str = "cpu"
@@ -175,12 +168,14 @@ class SupervisedConfig:
     dagger: DaggerConfig = field(default_factory=DaggerConfig)
     train: SupTrainConfig = field(default_factory=SupTrainConfig)
 
+    PRESET_WORD = "supervised preset"
+
     def __post_init__(self) -> None:
         self.validate()
 
     def validate(self) -> None:
         """Raise :class:`ValueError` for inconsistent or out-of-range settings."""
-        check_choices(self, _CHOICES)
+        check_rules(self, (choice("dagger.select", ("best", "last")),))
         m = self.model
         if not (len(m.channels) == len(m.kernels) == len(m.strides)) or not m.channels:
             raise ValueError(
@@ -214,15 +209,6 @@ class SupervisedConfig:
         """The expert-mixing probability of DAgger round ``round_index`` (1-based)."""
         return self.dagger.beta * self.dagger.beta_decay ** (round_index - 1)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able dict (tuples become lists in JSON)."""
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SupervisedConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise :class:`ValueError`."""
-        return sections_from_dict(cls, data, _SECTIONS, "supervised config")
-
 
 def _cpu() -> SupervisedConfig:
     return SupervisedConfig(preset="cpu")
@@ -240,60 +226,23 @@ def _tiny() -> SupervisedConfig:
 
 
 SUPERVISED_PRESETS = {"cpu": _cpu, "tiny": _tiny}
+SupervisedConfig.PRESETS = SUPERVISED_PRESETS
 
 
 def supervised_preset(name: str) -> SupervisedConfig:
     """A fresh copy of the named preset; unknown names raise :class:`ValueError`."""
-    try:
-        return SUPERVISED_PRESETS[name]()
-    except KeyError:
-        raise ValueError(
-            f"unknown supervised preset {name!r}: expected one of {sorted(SUPERVISED_PRESETS)}"
-        ) from None
+    return SupervisedConfig.from_preset(name)
 
 
 def build_supervised_config(
     preset_name: str = "cpu", overrides: list[str] | tuple[str, ...] = ()
 ) -> SupervisedConfig:
     """The named preset with ``"key=value"`` overrides applied (what the CLI calls)."""
-    cfg = apply_supervised_overrides(supervised_preset(preset_name), overrides)
-    cfg.preset = preset_name
-    return cfg
+    return SupervisedConfig.build(preset_name, overrides)
 
 
 def apply_supervised_overrides(
     cfg: SupervisedConfig, overrides: list[str] | tuple[str, ...]
 ) -> SupervisedConfig:
     """A copy of ``cfg`` with ``"section.field=value"`` (or unique ``"field=value"``) applied."""
-    data = cfg.to_dict()
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"override {item!r} is not of the form key=value")
-        section, name = _resolve_key(key)
-        hints = typing.get_type_hints(type(getattr(cfg, section)))
-        data[section][name] = _parse(raw.strip(), hints[name], f"{section}.{name}")
-    return SupervisedConfig.from_dict(data)
-
-
-def _field_names(section: str) -> set[str]:
-    return {f.name for f in dataclasses.fields(getattr(SupervisedConfig(), section))}
-
-
-def _resolve_key(key: str) -> tuple[str, str]:
-    if "." in key:
-        section, _, name = key.partition(".")
-        if section not in _SECTIONS:
-            raise ValueError(f"unknown config section {section!r} in {key!r}: use {_SECTIONS}")
-        if name not in _field_names(section):
-            raise ValueError(
-                f"unknown config field {key!r}; {section} has {sorted(_field_names(section))}"
-            )
-        return section, name
-    matches = [s for s in _SECTIONS if key in _field_names(s)]
-    if not matches:
-        raise ValueError(f"unknown config field {key!r}")
-    if len(matches) > 1:
-        raise ValueError(f"ambiguous config field {key!r}: prefix it with one of {matches}")
-    return matches[0], key
+    return cfg.with_overrides(overrides)

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from kartrl.baselines.steering import SteeringNet
-from kartrl.baselines.supervised_config import SupervisedConfig
+from kartrl.baselines.supervised.config import SupervisedConfig
 from kartrl.runs.atomic import atomic_h5, rewrite_h5
 from kartrl.runs.errors import RunError
 

@@ -1,0 +1,77 @@
+"""What every command shares: the consoles, one-line errors, track names, option types."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from kartrl.envs import TRACKS
+from kartrl.errors import KartrlError
+
+__all__ = [
+    "AsJson",
+    "Threads",
+    "console",
+    "err_console",
+    "fail",
+    "fmt_time",
+    "parse_tracks",
+    "user_errors",
+]
+
+console = Console()
+err_console = Console(stderr=True)
+
+AsJson = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON instead of a table.")]
+Threads = Annotated[
+    int | None,
+    typer.Option(
+        min=0,
+        metavar="N",
+        show_default="1",
+        help="torch intra-op threads (0: torch's default, one per core; more than one slows "
+        "a busy small machine down).",
+    ),
+]
+
+
+def fail(message: str) -> typer.Exit:
+    """Print one error line and return the exit to raise (code 2)."""
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True,
+                      markup=True)  # fmt: skip
+    return typer.Exit(code=2)
+
+
+@contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn the errors a user can cause into one line and exit code 2."""
+    try:
+        yield
+    except (KartrlError, ValueError) as exc:
+        raise fail(_escape(str(exc))) from None
+
+
+def _escape(text: str) -> str:
+    return text.replace("[", r"\[")
+
+
+def parse_tracks(track: str) -> list[str]:
+    """``all`` or a comma-separated list of track names (or track JSON files)."""
+    if track == "all":
+        return list(TRACKS)
+    names = [t.strip() for t in track.split(",") if t.strip()]
+    for name in names:
+        if name not in TRACKS and not name.endswith(".json"):
+            raise fail(
+                f"unknown track {name!r}: choose one of {', '.join(TRACKS)}, all, "
+                "or a track .json file"
+            )
+    return names
+
+
+def fmt_time(seconds: float | None) -> str:
+    return "—" if seconds is None else f"{seconds:.2f}"

@@ -1,0 +1,199 @@
+"""``kartrl race`` and ``kartrl eval``: the race protocol on the command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import nullcontext
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from kartrl.cli.common import AsJson, Threads, console, fmt_time, parse_tracks, user_errors
+from kartrl.errors import KartrlError
+
+RACE_AGENTS = ("drqn", "expert", "supervised", "straight", "random")
+TABLE1_AGENTS = {"drqn": "DRQN (kartrl)", "supervised": "Supervised", "expert": "Expert"}
+
+
+def race(
+    track: Annotated[
+        str, typer.Option(metavar="TRACK", help="farm, raceway, mountain, all, or a comma list.")
+    ] = "farm",
+    agent: Annotated[
+        str,
+        typer.Option(
+            metavar="NAME",
+            help="Who drives: drqn (your newest run on the track, else the shipped model), "
+            "expert, supervised (the shipped model unless --checkpoint), straight or random.",
+        ),
+    ] = "drqn",
+    checkpoint: Annotated[
+        str | None,
+        typer.Option(
+            metavar="CHECKPOINT",
+            help="A drqn checkpoint file, run folder or latest-run, or a supervised model file.",
+        ),
+    ] = None,
+    compare: Annotated[
+        bool,
+        typer.Option(
+            metavar="",
+            help="The paper's Table 1: drqn, supervised and expert side by side (shipped models).",
+        ),
+    ] = False,
+    episodes: Annotated[
+        int, typer.Option(min=1, metavar="N", help="Races per track (the paper: 10).")
+    ] = 10,
+    seed: Annotated[int, typer.Option(min=0, metavar="N", help="Race i starts from seed + i.")] = 0,
+    video: Annotated[
+        str | None,
+        typer.Option(metavar="FILE", help="Record the first race of the first track as mp4."),
+    ] = None,
+    as_json: AsJson = False,
+    threads: Threads = None,
+):
+    """Race agents N times per track: mean race time over finished races and DNFs."""
+    tracks = parse_tracks(track)
+    with user_errors():
+        if agent not in RACE_AGENTS:
+            raise ValueError(f"unknown agent {agent!r}: choose one of {', '.join(RACE_AGENTS)}")
+        if compare and checkpoint is not None:
+            raise ValueError("--compare races the shipped models; drop --checkpoint "
+                             "(or race one agent)")  # fmt: skip
+        from kartrl.evaluate.agents import drqn_checkpoint, make_race_agent  # lazy: CLI start-up
+        from kartrl.evaluate.protocol import race as run_races  # lazy: CLI start-up
+        from kartrl.machine import use_threads  # lazy: CLI start-up
+
+        use_threads(1 if threads is None else threads)
+        agents = list(TABLE1_AGENTS) if compare else [agent]
+        summaries, missing = [], {}
+        for i, name in enumerate(tracks):
+            for who in agents:
+                source = checkpoint
+                if who == "drqn" and not compare:
+                    source, how = drqn_checkpoint(name, checkpoint)
+                    if not as_json and checkpoint is None:
+                        console.print(f"[dim]drqn on {name}: {source} ({how})[/]",
+                                      highlight=False)  # fmt: skip
+                try:
+                    driver = make_race_agent(who, name, source)
+                except KartrlError as exc:
+                    if not compare:
+                        raise
+                    missing[(name, who)] = str(exc)  # a Table 1 cell without a model
+                    continue
+                status = f"racing {who} on {name}…"
+                with console.status(status, spinner="dots") if not as_json else nullcontext():
+                    first = i == 0 and who == agents[0]
+                    summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
+                                               video=video if first else None))  # fmt: skip
+    if as_json:
+        rows = [s.to_dict() for s in summaries]
+        rows += [{"track": t, "agent": a, "error": e} for (t, a), e in missing.items()]
+        sys.stdout.write(json.dumps(rows, indent=2) + "\n")
+        return
+    if compare:
+        console.print(table1(summaries, tracks, episodes))
+        for (t, a), e in missing.items():
+            console.print(f"[dim]{t} · {a}: {e}[/]", highlight=False)
+    else:
+        console.print(race_table(summaries, episodes))
+    if video:
+        console.print(f"video of the first race: {video}")
+
+
+def race_table(summaries, episodes: int) -> Table:
+    """One row per track and agent."""
+    table = Table(title=f"{episodes} race(s) per track · mean race time over finished races")
+    for col in ("Track", "Agent", "Mean time (s)", "Best (s)", "Finished", "DNF"):
+        table.add_column(col, justify="left" if col in ("Track", "Agent") else "right")
+    for s in summaries:
+        times = s.finished_times
+        table.add_row(s.track, s.agent, fmt_time(s.mean_time),
+                      fmt_time(min(times) if times else None),
+                      f"{len(times)}/{len(s.races)}", str(s.dnf))  # fmt: skip
+    return table
+
+
+def table1(summaries, tracks: list[str], episodes: int) -> Table:
+    """Tracks as rows, agents as columns, like the paper's Table 1."""
+    cells = {(s.track, s.agent): s for s in summaries}
+    table = Table(title=f"Race time (s), mean over finished races of {episodes}; DNFs counted")
+    table.add_column("Track")
+    for who in TABLE1_AGENTS:
+        table.add_column(TABLE1_AGENTS[who], justify="right")
+    for t in tracks:
+        row = [t]
+        for who in TABLE1_AGENTS:
+            s = cells.get((t, who))
+            if s is None:
+                row.append("no model")
+                continue
+            text = fmt_time(s.mean_time)
+            row.append(text + (f", {s.dnf} DNF" if s.dnf else ""))
+        table.add_row(*row)
+    return table
+
+
+def eval_command(
+    checkpoint: Annotated[
+        str | None,
+        typer.Option(
+            metavar="CHECKPOINT",
+            show_default="the shipped model of the track",
+            help="Checkpoint file, run folder (its latest checkpoint) or latest-run.",
+        ),
+    ] = None,
+    track: Annotated[
+        str | None,
+        typer.Option(metavar="TRACK", show_default="the one it trained on", help="Track to drive."),
+    ] = None,
+    episodes: Annotated[int, typer.Option(min=1, metavar="N", help="Episodes to run.")] = 10,
+    epsilon: Annotated[
+        float,
+        typer.Option(
+            min=0.0, max=1.0, metavar="EPS", help="Exploration during evaluation (paper: 0)."
+        ),
+    ] = 0.0,
+    seed: Annotated[
+        int, typer.Option(min=0, metavar="N", help="Episode i starts from seed + i.")
+    ] = 0,
+    as_json: AsJson = False,
+    threads: Threads = None,
+):
+    """Evaluate a DRQN checkpoint: reward, landmarks, laps, finish rate and race time."""
+    if track is not None:
+        parse_tracks(track)
+    with user_errors():
+        from kartrl.evaluate.agents import drqn_checkpoint  # lazy: CLI start-up
+        from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
+        from kartrl.machine import use_threads  # lazy: CLI start-up
+
+        use_threads(1 if threads is None else threads)
+        source, _ = drqn_checkpoint(track or "farm", checkpoint, newest_run_first=False)
+        result = evaluate(source, track=track, episodes=episodes, epsilon=epsilon, seed=seed)
+    if as_json:
+        sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
+        return
+    d = result.to_dict()
+    table = Table(title=f"{Path(result.checkpoint).name} (step {result.step:,}) on {result.track}, "
+                        f"{episodes} episodes at ε = {epsilon:g}")  # fmt: skip
+    table.add_column("", style="bold")
+    table.add_column("mean", justify="right")
+    table.add_column("spread", justify="right")
+    table.add_row("reward", f"{d['reward_mean']:.2f}", f"± {d['reward_std']:.2f}")
+    table.add_row("landmarks", "—" if d["landmarks_mean"] is None else f"{d['landmarks_mean']:.1f}",
+                  "")  # fmt: skip
+    table.add_row("laps", "—" if d["laps_mean"] is None else f"{d['laps_mean']:.2f}", "")
+    table.add_row("finished", f"{100 * d['finish_rate']:.0f} %", f"{d['dnf']} DNF")
+    table.add_row(
+        "race time (s)",
+        fmt_time(d["race_time_mean"]),
+        "" if d["race_time_std"] is None else f"± {d['race_time_std']:.2f}",
+    )
+    console.print(table)
+    if result.run:
+        console.print(f"stored in {result.run}/run.h5 (evaluations)")

@@ -1,0 +1,38 @@
+"""Configuration: the DRQN's sectioned dataclasses (:mod:`kartrl.config.drqn`) and presets
+(:mod:`kartrl.config.presets`), on the config engine both learners share
+(:mod:`kartrl.config.engine`)."""
+
+from kartrl.config.drqn import (
+    LEGACY,
+    RULES,
+    Config,
+    EnvConfig,
+    ExploreConfig,
+    LearnerConfig,
+    ModelConfig,
+    ReplayConfig,
+    RunConfig,
+)
+from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice, parse_value
+from kartrl.config.presets import PRESETS, apply_overrides, build_config, preset
+
+__all__ = [
+    "LEGACY",
+    "PRESETS",
+    "RULES",
+    "Config",
+    "EnvConfig",
+    "ExploreConfig",
+    "LearnerConfig",
+    "ModelConfig",
+    "ReplayConfig",
+    "Rule",
+    "RunConfig",
+    "SectionedConfig",
+    "apply_overrides",
+    "build_config",
+    "check_rules",
+    "choice",
+    "parse_value",
+    "preset",
+]

@@ -1,0 +1,365 @@
+"""The DRQN's configuration: sections, presets and their checks.
+
+A :class:`Config` has six sections, one per part of the system:
+
+==========  =====================================================================
+``env``     what the agent sees and the rules that end an episode or shape what it learns
+``model``   the network (:mod:`kartrl.model`)
+``replay``  sequence replay and priorities (:mod:`kartrl.replay`)
+``learner`` the TD targets, the loss, the optimiser and how often it updates
+``explore`` epsilon-greedy exploration
+``run``     length, checkpoints, evaluations, warm start, device, seed, threads
+==========  =====================================================================
+
+The presets (``paper``, ``cpu``, ``tiny``) are in :mod:`kartrl.config.presets`.
+
+The paper's "learning rate from 1.0 to 0.1, linear, then fixed" cannot be an optimiser step
+size (an RMSProp step of 1.0 diverges at once). It reads like a second epsilon-style schedule,
+so kartrl uses it for nothing and picks a working optimiser rate instead (``learner.lr``,
+2.5e-4 for RMSProp as in Nature DQN).
+
+Overrides are ``"section.field=value"`` strings (``"learner.lr=1e-3"``); a bare field name
+(``"lr=1e-3"``) is accepted when it names exactly one field. The names of kartrl 0.1's single
+``train`` section (``"train.gamma=0.97"``) still read, on the command line and in old run files.
+Values are converted to the field's declared type and checked (:data:`RULES`) before anything is
+built; an unknown preset, section or field, or a value out of range, raises :class:`ValueError`
+naming it.
+
+Example::
+
+    cfg = build_config("cpu", ["run.total_steps=20000", "model.head=dueling"])
+    blob = json.dumps(cfg.to_dict())
+    assert Config.from_dict(json.loads(blob)) == cfg
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice
+from kartrl.envs.registry import ENV_KINDS, env_kind
+from kartrl.model.heads import HEADS
+from kartrl.replay.priorities import PRIORITIES
+
+__all__ = [
+    "LEGACY",
+    "Config",
+    "EnvConfig",
+    "ExploreConfig",
+    "LearnerConfig",
+    "ModelConfig",
+    "ReplayConfig",
+    "RULES",
+    "RunConfig",
+]
+
+
+@dataclass
+class EnvConfig:
+    """What the environment factory is asked for, and the episode rules the learner sees.
+
+    Attributes:
+        kind: which env: ``kart`` (the built-in simulator), ``mk64``, ``carracing`` or
+            ``gym:<id>`` (the table in :mod:`kartrl.envs.registry`).
+        kwargs: extra env arguments as a JSON object or ``key=value,...`` text.
+        track: track name (``farm``, ``raceway``, ``mountain`` for the built-in simulator).
+        obs_height: observation height in pixels (the network input height H).
+        obs_width: observation width in pixels (the network input width W).
+        frame_skip: each action is repeated this many frames; one observation is kept.
+        action_set: name of the discrete action set (``paper``: the paper's 5 actions).
+        max_episode_steps: optional step limit passed to the env (``None``: env default).
+        start_jitter: (envs that have a start line) start each episode up to 1.5 m aside and
+            0.1 rad askew (seeded), as the race protocol does, so the agent does not learn one
+            start by heart.
+        stall_is_terminal: learn a "stuck" DNF (``info["stalled"]``) as the end of the episode,
+            not as a time limit to bootstrap past (see :class:`kartrl.train.actor.Actor`).
+        finish_is_terminal: learn a finished race (``info["finished"]``) as the end of the
+            episode (the paper). ``False`` bootstraps past it as past a time limit: the last lap
+            looks like the others, so a terminal finish teaches different values for the same
+            picture of the start/finish line.
+        reward_clip: clip each step's reward to ``[-reward_clip, reward_clip]`` before it goes
+            into the replay (``0``: no clipping, the paper). Episode rows keep the env's reward.
+        stall_seconds: (envs with a stall rule) cut a training episode off as stalled after
+            this many game seconds without a new landmark (``0``: the env's own rule, 10 s). A
+            shorter cut-off ends a crash against a wall within a few agent steps, so its cost
+            is not discounted away. Evaluations and races always use the env's own rule.
+    """
+
+    kind: str = "kart"
+    kwargs: str = ""
+    track: str = "farm"
+    obs_height: int = 72
+    obs_width: int = 136
+    frame_skip: int = 4
+    action_set: str = "paper"
+    max_episode_steps: int | None = None
+    start_jitter: bool = True
+    stall_is_terminal: bool = True
+    finish_is_terminal: bool = True
+    reward_clip: float = 0.0
+    stall_seconds: float = 0.0
+
+
+@dataclass
+class ModelConfig:
+    """Shape of the DRQN (see :mod:`kartrl.model`).
+
+    Attributes:
+        channels: output channels of conv1..conv4 (kernels 8/4/3/3, strides 4/4/1/1 are fixed).
+        batch_norm: batch normalisation after each convolution.
+        pool: 2x2 max-pool after a conv layer while its output map is at least 2x2.
+        lstm_hidden: LSTM hidden size.
+        head: ``paper`` (Q = V * softmax A), ``plain`` (LSTM -> Q), ``dueling``, or any
+            other head of :data:`kartrl.model.heads.HEADS`.
+        recurrent: ``False`` resets the LSTM state at every step (a memoryless ablation with the
+            same parameters).
+    """
+
+    channels: tuple[int, int, int, int] = (16, 32, 32, 64)
+    batch_norm: bool = True
+    pool: bool = True
+    lstm_hidden: int = 128
+    head: str = "paper"
+    recurrent: bool = True
+
+
+@dataclass
+class ReplayConfig:
+    """Sequence replay (see :mod:`kartrl.replay`).
+
+    Attributes:
+        capacity: frames kept (each frame is stored once, uint8).
+        seq_len: sequence length L; steps ``burn_in .. L-2`` (0-based) get the loss and step
+            L-1 only provides the target of step L-2.
+        burn_in: number of leading steps that only warm up the LSTM.
+        priority: ``uniform``, ``reward`` (the paper's: p = eps + |sum of rewards in the loss
+            window|), ``td`` (Schaul et al. proportional priorities from TD errors), or any other
+            rule of :data:`kartrl.replay.priorities.PRIORITIES`.
+        priority_eps: floor added to every priority so zero-reward / zero-error sequences
+            still get sampled (reward units for ``reward``, TD-error units for ``td``).
+        alpha: priority exponent for ``td`` (``reward`` is proportional, exponent 1).
+        beta_start: initial importance-sampling exponent for ``td``, annealed linearly to
+            ``beta_end`` over ``run.total_steps``.
+        beta_end: final importance-sampling exponent.
+        td_eta: sequence TD priority = eta * max|delta| + (1 - eta) * mean|delta| (R2D2).
+        initial_state: ``zero`` (DRQN: each sequence starts from a zero LSTM state) or
+            ``stored`` (R2D2: the actor's recurrent state is stored per frame as float16 and the
+            state at the sequence start is used).
+    """
+
+    capacity: int = 30_000
+    seq_len: int = 8
+    burn_in: int = 4
+    priority: str = "reward"
+    priority_eps: float = 0.5
+    alpha: float = 0.6
+    beta_start: float = 0.4
+    beta_end: float = 1.0
+    td_eta: float = 0.9
+    initial_state: str = "zero"
+
+
+@dataclass
+class LearnerConfig:
+    """How the learner learns (see :mod:`kartrl.train.learner`) and how often.
+
+    Attributes:
+        learning_starts: env steps collected before the first update.
+        train_every: one learner update every this many env steps.
+        batch_size: sequences per minibatch.
+        gamma: discount factor.
+        optimizer: ``rmsprop`` (paper) or ``adam``.
+        lr: optimiser step size (see the module docstring for the paper's "1.0 -> 0.1").
+        rmsprop_alpha: RMSProp smoothing constant.
+        optim_eps: optimiser epsilon.
+        loss: ``squared`` (paper, mean of squared TD errors) or ``huber``.
+        double_dqn: pick the bootstrap action with the online net (van Hasselt et al.).
+        n_step: reward steps per TD target, up to the sequence's end (1: the paper's one-step
+            targets; R2D2 uses 5).
+        grad_clip: max global gradient norm (``0`` disables clipping).
+        target_update_every: copy Q to Q' every this many ``target_update_unit``.
+        target_update_unit: ``episodes`` (paper) or ``updates``.
+    """
+
+    learning_starts: int = 2_000
+    train_every: int = 8
+    batch_size: int = 16
+    gamma: float = 0.9
+    optimizer: str = "rmsprop"
+    lr: float = 2.5e-4
+    rmsprop_alpha: float = 0.95
+    optim_eps: float = 1e-5
+    loss: str = "squared"
+    double_dqn: bool = False
+    n_step: int = 1
+    grad_clip: float = 10.0
+    target_update_every: int = 10
+    target_update_unit: str = "episodes"
+
+
+@dataclass
+class ExploreConfig:
+    """Epsilon-greedy exploration, linear from ``eps_start`` to ``eps_end`` (then kept).
+
+    Attributes:
+        eps_start: initial exploration rate.
+        eps_end: final exploration rate (kept after the decay).
+        eps_decay_steps: env steps over which epsilon decays linearly.
+    """
+
+    eps_start: float = 1.0
+    eps_end: float = 0.1
+    eps_decay_steps: int = 150_000
+
+
+@dataclass
+class RunConfig:
+    """The run around the learning: its length, checkpoints, evaluations and machine.
+
+    Attributes:
+        total_steps: environment steps to train for.
+        checkpoint_every: env steps between checkpoints (``0``: only at the end).
+        keep_checkpoints: the newest this many checkpoints keep their replay snapshot, so a
+            resume can pass over a damaged newest pair; older checkpoints stay without one.
+        eval_episodes: greedy episodes raced at every checkpoint (``0``: none); the results go
+            to the run's ``evaluations`` table and ``checkpoints/best`` names the best
+            checkpoint (see :mod:`kartrl.train.validation`).
+        eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
+        init_from: a checkpoint file whose online network starts this run (``""``: random
+            weights); the target network starts as its copy. Replay, optimiser, exploration
+            schedule and counters start fresh. The network sections must match.
+        init_optimizer: with ``init_from``, also take the checkpoint's optimiser moments (same
+            ``learner.optimizer``; this config's step size and other settings). A fresh
+            RMSProp's first steps are several times ``learner.lr`` on every weight.
+        device: ``cpu``, ``cuda`` or ``auto``.
+        seed: seed for torch, numpy and the env (0 or more).
+        torch_threads: torch intra-op threads (``0``: torch's default; see
+            :mod:`kartrl.machine` for why the default is one).
+    """
+
+    total_steps: int = 500_000
+    checkpoint_every: int = 50_000
+    keep_checkpoints: int = 2
+    eval_episodes: int = 0
+    eval_seed: int = 1000
+    init_from: str = ""
+    init_optimizer: bool = False
+    device: str = "auto"
+    seed: int = 0
+    torch_threads: int = 1
+
+
+_MOVED = {
+    "env": ("stall_is_terminal", "finish_is_terminal", "reward_clip", "stall_seconds"),
+    "learner": tuple(LearnerConfig.__dataclass_fields__),
+    "explore": tuple(ExploreConfig.__dataclass_fields__),
+    "run": tuple(RunConfig.__dataclass_fields__),
+}
+LEGACY = {
+    f"train.{name}": f"{section}.{name}" for section, names in _MOVED.items() for name in names
+}
+"""kartrl 0.1's ``train.<field>`` names and where each field lives now."""
+
+
+def _positive(x) -> bool:
+    return x > 0
+
+
+def _non_negative(x) -> bool:
+    return x >= 0
+
+
+def _unit(x) -> bool:
+    return 0 <= x <= 1
+
+
+def _known_kind(kind: str) -> bool:
+    return kind.split(":", 1)[0].lower() in ENV_KINDS
+
+
+RULES: tuple[Rule, ...] = (
+    Rule("env.kind", _known_kind, f"expected one of {tuple(ENV_KINDS)} (gym:<id>)"),
+    Rule("env.obs_height", lambda x: 8 <= x <= 2048, "need 8 to 2048 pixels (conv1 is 8x8)"),
+    Rule("env.obs_width", lambda x: 8 <= x <= 2048, "need 8 to 2048 pixels (conv1 is 8x8)"),
+    Rule("env.frame_skip", _positive, "need at least 1"),
+    Rule("env.max_episode_steps", lambda x: x is None or x >= 1, "need None or at least 1"),
+    Rule("env.reward_clip", _non_negative, "need >= 0 (0: no clipping)"),
+    Rule("env.stall_seconds", _non_negative, "need >= 0 (0: the env's own rule)"),
+    Rule("model.channels", lambda c: len(c) == 4 and min(c) >= 1, "need 4 positive widths"),
+    Rule("model.lstm_hidden", _positive, "need at least 1"),
+    choice("model.head", HEADS),
+    Rule("replay.seq_len", lambda x: x >= 2, "need at least 2 (a loss step and its target)"),
+    choice("replay.priority", PRIORITIES),
+    Rule("replay.priority_eps", _positive, "need > 0 (every sequence must stay sampleable)"),
+    Rule("replay.alpha", _non_negative, "need >= 0"),
+    Rule("replay.beta_start", _unit, "need 0 to 1"),
+    Rule("replay.beta_end", _unit, "need 0 to 1"),
+    Rule("replay.td_eta", _unit, "need 0 to 1"),
+    choice("replay.initial_state", ("zero", "stored")),
+    Rule("learner.learning_starts", _non_negative, "need >= 0"),
+    Rule("learner.train_every", _positive, "need at least 1"),
+    Rule("learner.batch_size", _positive, "need at least 1"),
+    Rule("learner.gamma", lambda x: 0 < x <= 1, "need 0 < gamma <= 1"),
+    choice("learner.optimizer", ("rmsprop", "adam")),
+    Rule("learner.lr", lambda x: 0 < x < math.inf, "need a positive step size"),
+    Rule("learner.rmsprop_alpha", lambda x: 0 < x < 1, "need 0 < alpha < 1"),
+    Rule("learner.optim_eps", _positive, "need > 0"),
+    choice("learner.loss", ("squared", "huber")),
+    Rule("learner.n_step", _positive, "need at least 1"),
+    Rule("learner.grad_clip", _non_negative, "need >= 0 (0: no clipping)"),
+    Rule("learner.target_update_every", _positive, "need at least 1"),
+    choice("learner.target_update_unit", ("episodes", "updates")),
+    Rule("explore.eps_start", _unit, "need 0 to 1"),
+    Rule("explore.eps_end", _unit, "need 0 to 1"),
+    Rule("explore.eps_decay_steps", _non_negative, "need >= 0"),
+    Rule("run.total_steps", _positive, "need at least 1"),
+    Rule("run.checkpoint_every", _non_negative, "need >= 0 (0: only at the end)"),
+    Rule("run.keep_checkpoints", _positive, "need at least 1"),
+    Rule("run.eval_episodes", _non_negative, "need >= 0 (0: none)"),
+    Rule("run.eval_seed", _non_negative, "need >= 0"),
+    choice("run.device", ("cpu", "cuda", "auto")),
+    Rule("run.seed", lambda x: 0 <= x < 2**63, "need 0 or more"),
+    Rule("run.torch_threads", _non_negative, "need >= 0 (0: torch's default)"),
+)
+"""Every check a :class:`Config` passes on creation (see :func:`kartrl.config.check_rules`)."""
+
+
+@dataclass
+class Config(SectionedConfig):
+    """The full configuration of a run; ``preset`` records where it started from."""
+
+    preset: str = "cpu"
+    env: EnvConfig = field(default_factory=EnvConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    explore: ExploreConfig = field(default_factory=ExploreConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    LEGACY = LEGACY
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise :class:`ValueError` for an out-of-range or inconsistent setting."""
+        check_rules(self, RULES)
+        r = self.replay
+        if not 0 <= r.burn_in <= r.seq_len - 2:
+            raise ValueError(
+                f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
+                "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
+            )
+        if r.capacity < 2 * r.seq_len:
+            raise ValueError(f"replay.capacity={r.capacity} must be at least 2 * seq_len")
+        if self.env.stall_seconds > 0 and not env_kind(self.env.kind).stall_rule:
+            raise ValueError(
+                f"env.stall_seconds is for envs with a stall rule (the built-in simulator), "
+                f"not {self.env.kind!r}"
+            )
+
+    @property
+    def obs_shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the network input."""
+        return (self.env.obs_height, self.env.obs_width)

@@ -1,0 +1,112 @@
+"""The DRQN's presets, and building a config from one with overrides.
+
+Three presets exist:
+
+``paper``
+    The numbers of Chen et al. (320x240 grey input, the 32-64-128-256 conv stack, LSTM of 900,
+    minibatch 40, sequences of 8 with a burn-in of 4, 10 000-frame replay, reward-proportional
+    priority, gamma 0.9, RMSProp, epsilon 1.0 -> 0.1, target copy every N episodes). Meant for a
+    GPU: one update pushes 40 x 8 frames of 240x320 through the network.
+``cpu`` (default)
+    Same kernels, strides, heads and sequence scheme, but 72x136 grey input, narrower channels
+    (16-32-32-64) and an LSTM of 128, so that env, actor and learner run on two cores. 72x136 is
+    chosen so that the stride-4 convs and the pools tile the whole frame (at 60x80 conv2 would
+    never see the bottom 40% of the image, at 72x96 the right quarter) and the final 1x2 map
+    keeps left and right apart; see :mod:`kartrl.model`. Minibatch 16 x 8 and one update per 8
+    env steps (``benchmarks/learner_throughput.py`` measures what that costs). It also departs
+    from the paper where that was needed to learn within the budget (``docs/training.md``): no
+    batch norm, 3-step double-DQN targets, epsilon decaying over 100k steps, 400k steps in all,
+    the ``plain`` head (``--set model.head=paper`` for the paper's two streams), rewards clipped
+    to 1, the finish line bootstrapped past, and a greedy evaluation at every checkpoint.
+``tiny``
+    A few-second configuration for tests.
+"""
+
+from __future__ import annotations
+
+from kartrl.config.drqn import (
+    Config,
+    EnvConfig,
+    ExploreConfig,
+    LearnerConfig,
+    ModelConfig,
+    ReplayConfig,
+    RunConfig,
+)
+
+__all__ = ["PRESETS", "apply_overrides", "build_config", "preset"]
+
+
+def _paper() -> Config:
+    return Config(
+        preset="paper",
+        env=EnvConfig(obs_height=240, obs_width=320),
+        model=ModelConfig(channels=(32, 64, 128, 256), lstm_hidden=900, head="paper"),
+        replay=ReplayConfig(capacity=10_000, seq_len=8, burn_in=4, priority="reward"),
+        learner=LearnerConfig(
+            learning_starts=5_000,
+            train_every=4,
+            batch_size=40,
+            gamma=0.9,
+            optimizer="rmsprop",
+            lr=2.5e-4,
+            target_update_every=10,
+            target_update_unit="episodes",
+        ),
+        explore=ExploreConfig(eps_decay_steps=500_000),
+        run=RunConfig(total_steps=2_000_000),
+    )
+
+
+def _cpu() -> Config:
+    # The recipe of the shipped models (models/README.md, docs/training.md): departures from the
+    # paper that made the DRQN learn on two cores. No batch norm (its train/eval statistics
+    # disagree between learner, target and actor), 3-step double-DQN targets, a faster epsilon
+    # decay, and the plain head, which learnt fastest of the heads tried. Rewards clipped to 1
+    # and the finish bootstrapped past: every lap then pays the same for the same picture, so the
+    # start/finish line no longer looks like a 100-point cliff on laps 1 and 2.
+    return Config(
+        preset="cpu",
+        env=EnvConfig(finish_is_terminal=False, reward_clip=1.0),
+        model=ModelConfig(batch_norm=False, head="plain"),
+        learner=LearnerConfig(n_step=3, double_dqn=True),
+        explore=ExploreConfig(eps_decay_steps=100_000),
+        run=RunConfig(total_steps=400_000, checkpoint_every=25_000, eval_episodes=5),
+    )
+
+
+def _tiny() -> Config:
+    return Config(
+        preset="tiny",
+        env=EnvConfig(obs_height=36, obs_width=36, max_episode_steps=50),
+        model=ModelConfig(channels=(4, 8, 8, 8), lstm_hidden=16),
+        replay=ReplayConfig(capacity=400, seq_len=6, burn_in=2),
+        learner=LearnerConfig(
+            learning_starts=50,
+            train_every=4,
+            batch_size=4,
+            target_update_every=20,
+            target_update_unit="updates",
+        ),
+        explore=ExploreConfig(eps_decay_steps=200),
+        run=RunConfig(total_steps=300, checkpoint_every=0, device="cpu"),
+    )
+
+
+PRESETS = {"paper": _paper, "cpu": _cpu, "tiny": _tiny}
+Config.PRESETS = PRESETS
+
+
+def preset(name: str) -> Config:
+    """A fresh copy of the named preset; unknown names raise :class:`ValueError`."""
+    return Config.from_preset(name)
+
+
+def build_config(preset_name: str = "cpu", overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """The named preset with ``"key=value"`` overrides applied (what the CLI calls)."""
+    return Config.build(preset_name, overrides)
+
+
+def apply_overrides(cfg: Config, overrides: list[str] | tuple[str, ...]) -> Config:
+    """A copy of ``cfg`` with ``"section.field=value"`` (or unique ``"field=value"``) applied."""
+    return cfg.with_overrides(overrides)

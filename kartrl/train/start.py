@@ -1,0 +1,155 @@
+"""Starting and resuming a training run in its folder: everything the CLI checks before any
+step is taken, so that bad input fails before a folder exists and a run always stays whole.
+
+:func:`new_run` builds and checks the config (every range, the env kind and its adapter, the
+device, a warm start's fit), takes the run's writer lock and creates the folder.
+:func:`resume_run` reopens a run, applies the few changes a resume may make, refuses a step
+count below the run's progress, and says when there is nothing left to do. Both return a
+:class:`RunStart` holding the lock: one trainer per run folder, for as long as it trains.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from kartrl.config import Config, apply_overrides, build_config
+from kartrl.envs.adapters import parse_env_kwargs
+from kartrl.envs.factory import make_env_factory
+from kartrl.envs.registry import env_label, parse_env
+from kartrl.machine import resolve_device
+from kartrl.runs import RunStore, resolve_checkpoint
+from kartrl.runs.errors import RunError
+from kartrl.runs.lock import RunLock
+from kartrl.train.warm_start import load_warm_start
+
+__all__ = ["RunStart", "new_run", "resume_run", "run_label"]
+
+
+@dataclass
+class RunStart:
+    """A run ready to train: its config, store and folder, and the writer lock it holds
+    (release it with :meth:`close`). ``start_step`` is where training begins."""
+
+    cfg: Config
+    store: RunStore
+    folder: Path
+    lock: RunLock
+    resume: bool
+    start_step: int = 0
+
+    def close(self) -> None:
+        """Flush the tables and let go of the run."""
+        try:
+            self.store.close()
+        finally:
+            self.lock.release()
+
+
+def run_label(cfg: Config) -> str:
+    """What a run is called in tables and folder names: its track, or its env."""
+    return env_label(cfg.env.kind, cfg.env.track)
+
+
+def _changes(steps: int | None, checkpoint_every: int | None, device: str | None,
+             threads: int | None) -> list[str]:  # fmt: skip
+    given = {"run.total_steps": steps, "run.checkpoint_every": checkpoint_every,
+             "run.device": device, "run.torch_threads": threads}  # fmt: skip
+    return [f"{key}={value}" for key, value in given.items() if value is not None]
+
+
+def new_run(
+    *,
+    preset: str = "cpu",
+    track: str = "farm",
+    env: str = "kart",
+    env_kwargs: str | None = None,
+    seed: int = 0,
+    overrides: list[str] | tuple[str, ...] = (),
+    init_from: str | None = None,
+    run_dir: str | Path | None = None,
+    steps: int | None = None,
+    checkpoint_every: int | None = None,
+    device: str | None = None,
+    threads: int | None = None,
+) -> RunStart:
+    """Check everything, then create the run folder (default ``runs/<label>-<preset>-<time>``).
+
+    Raises:
+        ValueError, KartrlError, RunError: bad input, said in one line; nothing is created.
+    """
+    kind, _ = parse_env(env)
+    sets = [*overrides, f"env.track={track}", f"run.seed={seed}", f"env.kind={env}",
+            *_changes(steps, checkpoint_every, device, threads)]  # fmt: skip
+    if env_kwargs:
+        parse_env_kwargs(env_kwargs)
+        sets.append(f"env.kwargs={env_kwargs}")
+    if init_from is not None:  # record the file itself, not a pointer that moves on
+        sets.append(f"run.init_from={resolve_checkpoint(init_from)}")
+    cfg = build_config(preset, sets)
+    probe = make_env_factory(cfg)()  # a missing adapter or bad kwargs fail here, not later
+    n_actions = getattr(probe.action_space, "n", None)
+    probe.close()
+    if cfg.run.init_from and n_actions is not None:
+        load_warm_start(cfg, int(n_actions))  # so does a checkpoint that does not fit
+    resolve_device(cfg.run.device)
+    name = re.sub(r"[^A-Za-z0-9_.-]+", "-", run_label(cfg))
+    folder = Path(run_dir or f"runs/{name}-{preset}-{time.strftime('%Y%m%d-%H%M%S')}")
+    if (folder / RunStore.FILE).exists():
+        raise RunError(f"{folder / RunStore.FILE} already exists: resume it with --resume "
+                       f"{folder}, or choose another --run-dir")  # fmt: skip
+    existed = folder.exists()
+    lock = RunLock(folder)
+    try:
+        lock.acquire()
+    except OSError as exc:
+        raise RunError(f"cannot create {folder}: {exc.strerror or exc}") from None
+    try:
+        store = RunStore.create(folder, cfg)
+    except BaseException:
+        lock.release()
+        if not existed:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return RunStart(cfg, store, folder, lock, resume=False)
+
+
+def resume_run(
+    folder: str | Path,
+    *,
+    steps: int | None = None,
+    checkpoint_every: int | None = None,
+    device: str | None = None,
+    threads: int | None = None,
+) -> RunStart | None:
+    """Reopen a run to continue it; ``None`` when it already ran all its steps.
+
+    Only the run's length, its checkpoint interval, the device and the threads may change; a
+    length below the run's progress is refused.
+
+    Raises:
+        RunError: not a run, held by a live trainer, or nothing to resume from.
+        ValueError: a bad change.
+    """
+    folder = Path(folder)
+    store = RunStore.open(folder)
+    cfg = apply_overrides(store.config, _changes(steps, checkpoint_every, device, threads))
+    resolve_device(cfg.run.device)
+    lock = RunLock(folder).acquire()
+    try:
+        done = store.progress()
+        if steps is not None and steps < done:
+            raise ValueError(f"--steps {steps:,} is below the run's progress ({done:,} steps)")
+        if done >= cfg.run.total_steps:
+            lock.release()
+            return None
+        store.check_resumable()
+        if cfg != store.config:
+            store.update_config(cfg)
+    except BaseException:
+        lock.release()
+        raise
+    return RunStart(cfg, store, folder, lock, resume=True, start_step=done)
