@@ -27,7 +27,7 @@ import numpy as np
 from kartrl.model import DRQN
 from kartrl.train.policy import RecurrentPolicy
 
-__all__ = ["greedy_evaluation", "rank", "best_row"]
+__all__ = ["greedy_evaluation", "rank", "best_row", "is_loop_row"]
 
 
 def greedy_evaluation(model: DRQN, env: gym.Env, episodes: int, seed: int, step: int) -> dict:
@@ -76,6 +76,13 @@ def rank(row: Mapping[str, Any]) -> tuple[float, float]:
     return (float(row["finish_rate"]), float(row["reward_mean"]))
 
 
+def is_loop_row(row: Mapping[str, Any], episodes: int, seed: int) -> bool:
+    """Whether an ``evaluations`` row is one of the loop's own greedy evaluations (epsilon 0,
+    ``episodes`` races from ``seed``: the run's ``train.eval_episodes`` and ``train.eval_seed``)
+    rather than a ``kartrl eval`` row stored in the same table."""
+    return row["epsilon"] == 0 and row["episodes"] == episodes and row["seed"] == seed
+
+
 def best_row(
     table: Mapping[str, np.ndarray], episodes: int, seed: int, up_to: int | None = None
 ) -> dict[str, Any] | None:
@@ -85,8 +92,7 @@ def best_row(
     best = None
     for i in range(n):
         row = {k: v[i] for k, v in table.items()}
-        ours = row["epsilon"] == 0 and row["episodes"] == episodes and row["seed"] == seed
-        if not ours or (up_to is not None and row["step"] > up_to):
+        if not is_loop_row(row, episodes, seed) or (up_to is not None and row["step"] > up_to):
             continue
         if best is None or rank(row) > rank(best):
             best = row

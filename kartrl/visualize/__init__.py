@@ -5,6 +5,8 @@
 * :mod:`~kartrl.visualize.sheet` — feature maps, deconvolutions and overlays per frame, and a
   contact sheet;
 * :mod:`~kartrl.visualize.curves` — training curves from (live) run folders;
+* :mod:`~kartrl.visualize.compare` — greedy-evaluation curves of arms across seeds, with bands
+  (``kartrl runs compare --plot``);
 * :mod:`~kartrl.visualize.streams` — A, V and Q of the paper head over one race;
 * :mod:`~kartrl.visualize.report` — all of it into a folder with ``index.html``.
 

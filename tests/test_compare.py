@@ -1,0 +1,224 @@
+"""``kartrl.runs.compare``: per-arm statistics over seeds, from run folders with known numbers."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import pytest
+
+from kartrl.config import build_config
+from kartrl.runs import RunStore
+from kartrl.runs.compare import (
+    SEED_KEY,
+    bootstrap_ci,
+    compare_runs,
+    config_value,
+    estimate,
+    run_metrics,
+)
+from kartrl.sweep import SweepSpec, plan_sweep
+from kartrl.visualize.compare import plot_comparison
+
+TOTAL = 1000
+EVAL_STEPS = (250, 500, 750, 1000)
+
+
+def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4, episodes=8):
+    """A run folder with ``episodes`` training episodes every 125 steps (the one ending at
+    ``first_finish`` and all after it finished), the loop's evaluations at EVAL_STEPS, a
+    ``kartrl eval`` row that must be ignored, and a checkpoint pointer at the budget."""
+    with RunStore.create(path, cfg) as run:
+        for i in range(episodes):
+            step = (i + 1) * 125
+            done = first_finish is not None and step >= first_finish
+            run.append_episode({"step": step, "reward": 1.0, "length": 125, "finished": done,
+                                "race_time": 50.0 if done else math.nan})  # fmt: skip
+        for step, rate, t in zip(EVAL_STEPS, rates, times, strict=True):
+            run.append_evaluation({"step": step, "episodes": cfg.train.eval_episodes,
+                                   "epsilon": 0.0, "seed": cfg.train.eval_seed,
+                                   "finish_rate": rate, "dnf": 0, "reward_mean": 0.0,
+                                   "race_time_mean": math.nan if t is None else t})  # fmt: skip
+        # a `kartrl eval` row at the last step: other episodes and seed, all finished
+        run.append_evaluation({"step": TOTAL, "episodes": 10, "epsilon": 0.0, "seed": 0,
+                               "finish_rate": 1.0, "race_time_mean": 1.0})  # fmt: skip
+    ckpt = path / "checkpoints"
+    ckpt.mkdir()
+    (ckpt / f"step_{TOTAL:08d}.h5").write_bytes(b"")  # only its name is read here
+    (ckpt / "latest").write_text(f"step_{TOTAL:08d}.h5\n")
+    return path
+
+
+def cfg_for(head, seed, lr=None):
+    sets = [f"train.total_steps={TOTAL}", "train.eval_episodes=4", f"model.head={head}",
+            f"train.seed={seed}"]  # fmt: skip
+    if lr is not None:
+        sets.append(f"train.lr={lr}")
+    return build_config("tiny", sets)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Plain: 3 seeds, one never finishes a race. Dueling: 2 seeds with equal numbers. One run
+    with another lr alone in its arm. Folder names say nothing about the arms."""
+    root = tmp_path_factory.mktemp("runs")
+    make_run(root / "a", cfg_for("plain", 0), 300, (0, 0.25, 0.5, 1.0), (None, 60, 50, 40))
+    make_run(root / "b", cfg_for("plain", 1), 500, (0, 0, 0.5, 0.75), (None, None, 55, 42))
+    make_run(root / "c", cfg_for("plain", 2), None, (0, 0, 0, 0))
+    make_run(root / "d", cfg_for("dueling", 0), 250, (0.5, 0.5, 1, 1), (70, 60, 50, 45))
+    make_run(root / "e", cfg_for("dueling", 1), 250, (0.5, 0.5, 1, 1), (70, 60, 50, 45))
+    make_run(root / "f", cfg_for("plain", 0, lr=1e-3), 750, (0, 0, 0.25, 0.25), (None,) * 3 + (48,))
+    return root
+
+
+def test_run_metrics_are_the_known_numbers(runs):
+    a = run_metrics(runs / "a")
+    assert (a.seed, a.total_steps, a.steps, a.complete) == (0, TOTAL, TOTAL, True)
+    assert (a.first_finish_step, a.first_finish_episode, a.reached) == (375, 3, True)
+    # trapezoid from (0, 0): 250 * (0 + 0.125 + 0.375 + 0.75) / 1000
+    assert a.auc == pytest.approx(0.3125)
+    # the `kartrl eval` row at the last step (finish rate 1, time 1 s) is not the loop's
+    assert (a.final_finish_rate, a.final_race_time) == (1.0, 40.0)
+    c = run_metrics(runs / "c")
+    assert not c.reached and c.first_finish_step is None
+    assert (c.steps_to_first_finish, c.episodes_to_first_finish) == (TOTAL, 8)  # censored
+    assert c.auc == 0.0 and c.final_finish_rate == 0.0
+    assert c.final_race_time is None  # no finished race: no value, not 0
+
+
+def test_arms_are_grouped_by_config_less_the_seed(runs):
+    cmp = compare_runs([runs])
+    names = [a.name for a in cmp.arms]
+    assert sorted(names) == sorted([
+        "model.head=plain,train.lr=0.00025",
+        "model.head=dueling,train.lr=0.00025",
+        "model.head=plain,train.lr=0.001",
+    ])  # fmt: skip
+    by = {a.name: a for a in cmp.arms}
+    assert by["model.head=plain,train.lr=0.00025"].seeds == [0, 1, 2]
+    assert by["model.head=dueling,train.lr=0.00025"].seeds == [0, 1]
+    assert by["model.head=plain,train.lr=0.001"].seeds == [0]
+    assert not any("not complete" in n for n in cmp.notes)
+
+
+def test_a_run_without_a_finish_counts_as_such_not_as_zero(runs):
+    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,train.lr=0.00025"]
+    assert (arm.n, arm.reached) == (3, 2)
+    steps = arm.estimates["steps_to_first_finish"]
+    # first finishes at 375 and 500, the third censored at its budget of 1000 (not 0, not left
+    # out): the mean is a lower bound
+    assert steps.mean == pytest.approx((375 + 500 + 1000) / 3)
+    assert steps.censored == 1 and steps.n == 3
+    episodes = arm.estimates["episodes_to_first_finish"]
+    assert episodes.mean == pytest.approx((3 + 4 + 8) / 3) and episodes.censored == 1
+    race = arm.estimates["final_race_time"]
+    assert race.n == 2 and race.mean == pytest.approx(41.0)  # over the two that finished
+    row = arm.row()
+    assert row["reached"] == 2 and row["steps_to_first_finish_censored"] == 1
+    table_text = _render(compare_runs([runs]).table())
+    assert "2/3" in table_text and "≥ 625" in table_text
+
+
+def test_intervals_contain_the_mean_and_small_arms_do_not_crash(runs):
+    cmp = compare_runs([runs])
+    for arm in cmp.arms:
+        for name, e in arm.estimates.items():
+            if e.n >= 2:
+                assert e.low <= e.mean <= e.high, (arm.name, name, e)
+            elif e.n == 1:
+                assert e.mean is not None and e.low is None and e.high is None
+    equal = {a.name: a for a in cmp.arms}["model.head=dueling,train.lr=0.00025"]
+    auc = equal.estimates["auc"]
+    assert auc.low == auc.mean == auc.high  # both seeds alike: a zero-width interval
+    assert bootstrap_ci([1.0]) is None and bootstrap_ci([]) is None
+    assert bootstrap_ci([2.0, 2.0, 2.0]) == (2.0, 2.0)
+    low, high = bootstrap_ci([1.0, 2.0, 3.0, 4.0])
+    assert 1.0 <= low < 2.5 < high <= 4.0
+    assert estimate([]).mean is None
+
+
+def test_csv_and_json_carry_the_same_numbers(runs):
+    cmp = compare_runs([runs])
+    rows = json.loads(json.dumps(cmp.arm_rows()))
+    parsed = list(csv.DictReader(io.StringIO(cmp.to_csv())))
+    assert len(rows) == len(parsed) == 3
+    for j, c in zip(rows, parsed, strict=True):
+        assert list(j) == list(c)
+        for key, value in j.items():
+            if isinstance(value, list):
+                assert c[key] == " ".join(map(str, value))
+            elif value is None:
+                assert c[key] == ""
+            elif isinstance(value, bool):
+                assert c[key] == str(value)
+            elif isinstance(value, (int, float)):
+                assert float(c[key]) == value, key
+            else:
+                assert c[key] == value
+    whole = json.loads(json.dumps(cmp.to_dict()))
+    assert whole["arms"] == rows and len(whole["runs"]) == 6
+
+
+def test_the_plot_is_written(runs, tmp_path):
+    path = plot_comparison(compare_runs([runs]), tmp_path / "plots" / "arms.png")
+    assert path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_curves_leave_out_race_times_of_no_finished_race(runs):
+    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,train.lr=0.00025"]
+    rate = arm.curve("finish_rate")
+    assert list(rate.steps) == list(EVAL_STEPS) and list(rate.n) == [3, 3, 3, 3]
+    assert rate.mean[-1] == pytest.approx((1.0 + 0.75 + 0.0) / 3)
+    time = arm.curve("race_time")
+    assert list(time.n) == [0, 1, 2, 2] and math.isnan(time.mean[0])
+    assert time.mean[1] == 60 and math.isnan(time.low[1])  # one seed: no band
+    assert time.mean[3] == pytest.approx(41.0)
+
+
+def test_sweep_folders_give_the_arm_names(tmp_path):
+    spec = SweepSpec(track="farm", preset="tiny", grid={"model.head": ["plain", "dueling"]},
+                     seeds=[0, 1], overrides=[f"train.total_steps={TOTAL}",
+                                              "train.eval_episodes=4"])  # fmt: skip
+    plan = plan_sweep(spec)
+    (tmp_path / "sweep.json").write_text(json.dumps(plan.to_json()))
+    for i, run in enumerate(plan.runs[:3]):  # the last run is not started yet
+        make_run(tmp_path / run.name, plan.config(run), 250 * (i + 1), (0, 0.5, 1, 1))
+    cmp = compare_runs([tmp_path])
+    assert [(a.name, a.seeds) for a in cmp.arms] == [("head=plain", [0, 1]),
+                                                     ("head=dueling", [0])]  # fmt: skip
+    assert any("head=dueling/seed-1: not started yet" in n for n in cmp.notes)
+    # a run folder given alone still gets its sweep arm's name
+    alone = compare_runs([tmp_path / "head=dueling" / "seed-0"])
+    assert [a.name for a in alone.arms] == ["head=dueling"]
+
+
+def test_config_access_takes_train_keys_as_aliases():
+    cfg = build_config("tiny", ["train.seed=7"]).to_dict()
+    assert config_value(cfg, SEED_KEY) == 7
+    moved = {**cfg, "run": {"seed": 7}, "train": {k: v for k, v in cfg["train"].items()
+                                                  if k != "seed"}}  # fmt: skip
+    assert config_value(moved, "train.seed") == 7  # `train.seed` moved to `run.seed`
+    with pytest.raises(KeyError):
+        config_value(cfg, "train.nope")
+
+
+def _render(table) -> str:
+    from rich.console import Console
+
+    console = Console(width=250, record=True)
+    console.print(table)
+    return console.export_text()
+
+
+def test_runs_with_nothing_yet_are_left_out_with_a_note(tmp_path):
+    from kartrl.runs import RunError
+
+    RunStore.create(tmp_path / "fresh", cfg_for("plain", 0))
+    with pytest.raises(RunError, match="no runs to compare"):
+        compare_runs([tmp_path])
+    make_run(tmp_path / "done", cfg_for("plain", 1), 250, (1, 1, 1, 1), (40, 40, 40, 40))
+    cmp = compare_runs([tmp_path])
+    assert [a.seeds for a in cmp.arms] == [[1]]
+    assert any("fresh has no episodes" in n for n in cmp.notes)
