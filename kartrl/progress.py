@@ -51,9 +51,13 @@ class Progress:
     def evaluation(self, row: dict[str, Any]) -> None:
         """A checkpoint was raced greedily; ``row`` has :data:`kartrl.runs.EVAL_FIELDS`."""
 
+    def throughput(self, row: dict[str, Any]) -> None:
+        """How fast the run goes (every few seconds); :data:`kartrl.runs.THROUGHPUT_FIELDS`."""
+
     def status(self, **fields: Any) -> None:
         """Periodic counters: ``step``, ``episodes``, ``updates``, ``epsilon``,
-        ``steps_per_s``, ``updates_per_s``, ``replay_frames`` (about twice a second)."""
+        ``steps_per_s``, ``updates_per_s``, ``replay_frames``, ``replay_ratio``, ``actors``,
+        ``envs`` (about twice a second)."""
 
     def message(self, text: str) -> None:
         """A one-line human-readable note (checkpoint written, stop requested, ...)."""
@@ -82,6 +86,7 @@ class Fanout(Progress):
     episode = _to_each("episode")
     update = _to_each("update")
     evaluation = _to_each("evaluation")
+    throughput = _to_each("throughput")
     status = _to_each("status")
     message = _to_each("message")
     finish = _to_each("finish")

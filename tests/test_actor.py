@@ -40,10 +40,10 @@ class Recorder:
     def __init__(self):
         self.steps, self.last = [], 0
 
-    def add(self, obs, action, reward, terminated, truncated, episode_start, hidden=None):
+    def add(self, obs, action, reward, terminated, truncated, episode_start, hidden=None, stream=0):
         self.steps.append((reward, terminated, truncated, episode_start))
 
-    def add_last(self, obs, hidden=None):
+    def add_last(self, obs, hidden=None, stream=0):
         self.last += 1
 
 
@@ -55,7 +55,7 @@ def run_episode(env, **kwargs):
     result = actor.step(0.0)
     while not result.done:
         result = actor.step(0.0)
-    return replay, result.episode
+    return replay, result.episodes[0]
 
 
 def test_a_finish_is_terminal_by_default_and_a_cut_off_when_asked():
@@ -81,3 +81,44 @@ def test_rewards_are_clipped_in_the_replay_but_not_in_the_episode_row():
     assert row["reward"] == pytest.approx(1.0 + 2.0 - 7.0)
     replay, _ = run_episode(Finishes(last=-7.0))
     assert [s[0] for s in replay.steps] == [1.0, 2.0, -7.0]
+
+
+def test_n_vectorized_envs_store_exactly_what_n_single_actors_store():
+    """One actor with N envs and one batched forward writes, stream by stream, the frames,
+    actions, rewards and flags that N one-env actors write on the same seeds."""
+    from kartrl.envs.factory import make_env_factory
+    from kartrl.replay import SequenceReplay
+    from kartrl.train.actor import make_vector_env
+
+    cfg = build_config("tiny", ["replay.capacity=1200", "replay.initial_state=stored"])
+    factory = make_env_factory(cfg)
+    model = build_model(cfg.obs_shape, 5, cfg.model)
+    n, steps, seeds = 3, 130, [5, 6, 7]
+    schedule = np.linspace(1.0, 0.2, steps)
+
+    vector = SequenceReplay(cfg.replay, cfg.obs_shape, model.hidden, streams=n)
+    rngs = [np.random.default_rng(100 + i) for i in range(n)]
+    actor = Actor(make_vector_env(factory, n), model, vector, rngs, cfg.obs_shape)
+    actor.reset(seeds=seeds)
+    rows = [row for eps in schedule for row in actor.step(eps).episodes]
+
+    singles, single_rows = [], []
+    for i in range(n):
+        replay = SequenceReplay(cfg.replay, cfg.obs_shape, model.hidden)
+        one = Actor(factory(), model, replay, np.random.default_rng(100 + i), cfg.obs_shape)
+        one.reset(seeds=[seeds[i]])
+        single_rows.append([row for eps in schedule for row in one.step(eps).episodes])
+        singles.append(replay.store)
+
+    store, ring = vector.store, vector.store.ring
+    for i, single in enumerate(singles):
+        assert store.writes[i] == single.writes[0] > steps  # every step and the final frames
+        for name in ("obs", "action", "reward", "terminated", "truncated", "episode_start",
+                     "episode_id", "step_id", "hidden"):  # fmt: skip
+            mine = getattr(store, name)[i * ring : i * ring + single.writes[0]]
+            theirs = getattr(single, name)[: single.writes[0]]
+            assert np.array_equal(mine, theirs), (i, name)
+    for i in range(n):  # the episode rows too, env by env
+        mine = [(r["reward"], r["length"], r["landmarks"]) for r in rows if r["env"] == i]
+        theirs = [(r["reward"], r["length"], r["landmarks"]) for r in single_rows[i]]
+        assert mine == theirs and len(mine) >= 2

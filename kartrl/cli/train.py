@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 import time
@@ -98,10 +99,38 @@ def train(
         ),
     ] = None,
     threads: Threads = None,
+    envs: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            metavar="N",
+            show_default="1",
+            help="Envs each actor steps together, one batched forward for all.",
+        ),
+    ] = None,
+    actors: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            metavar="K",
+            show_default="0: act in the learner's process",
+            help="Actor processes on Ray, each with --envs envs (the ray extra).",
+        ),
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ADDRESS",
+            show_default="a local Ray, or RAY_ADDRESS",
+            help="Join this Ray cluster (ray://host:10001 or host:6379) for --actors.",
+        ),
+    ] = None,
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
+    if address is not None:
+        os.environ["RAY_ADDRESS"] = address  # ray.init() reads it
     if algo == "supervised":
-        given = (steps, device, checkpoint_every, resume, env, env_kwargs, init_from)
+        given = (steps, device, checkpoint_every, resume, env, env_kwargs, init_from, envs, actors)
         if any(v is not None for v in given):
             raise fail("--algo supervised takes --track, --preset, --seed, --run-dir and --set")
         return _train_supervised(track or "farm", preset or "cpu", seed, run_dir, overrides)
@@ -112,7 +141,7 @@ def train(
         from kartrl.train.start import new_run, resume_run  # lazy: CLI start-up
 
         if resume is not None:
-            given = (track, preset, seed, run_dir, env, env_kwargs, init_from)
+            given = (track, preset, seed, run_dir, env, env_kwargs, init_from, envs, actors)
             if any(v is not None for v in given) or overrides:
                 raise fail(
                     "--resume continues a run with its own config: only --steps, "
@@ -131,7 +160,7 @@ def train(
                             env_kwargs=env_kwargs, seed=seed or 0, overrides=overrides or [],
                             init_from=init_from, run_dir=run_dir, steps=steps,
                             checkpoint_every=checkpoint_every, device=device,
-                            threads=threads)  # fmt: skip
+                            threads=threads, envs=envs, actors=actors)  # fmt: skip
         result = _train_in_terminal(start)
     folder, store = start.folder, start.store
     how = "stopped by Ctrl-C" if result.stopped else "done"

@@ -34,13 +34,11 @@ Example::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
-from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice
-from kartrl.envs.registry import ENV_KINDS, env_kind
-from kartrl.model.heads import HEADS
-from kartrl.replay.priorities import PRIORITIES
+from kartrl.config.checks import RULES
+from kartrl.config.engine import SectionedConfig, check_rules
+from kartrl.envs.registry import env_kind
 
 __all__ = [
     "LEGACY",
@@ -180,6 +178,12 @@ class LearnerConfig:
         grad_clip: max global gradient norm (``0`` disables clipping).
         target_update_every: copy Q to Q' every this many ``target_update_unit``.
         target_update_unit: ``episodes`` (paper) or ``updates``.
+        replay_ratio: frames sampled per frame inserted into the replay (``batch_size *
+            seq_len`` per update), held by the loop and, with actor processes, by the rate
+            limiter of :mod:`kartrl.train.limiter`; ``0``: one update every ``train_every``
+            env steps, which is ``batch_size * seq_len / train_every`` (16 in the cpu preset).
+        weight_sync_every: with actor processes, publish the online network to them every this
+            many updates.
     """
 
     learning_starts: int = 2_000
@@ -196,21 +200,32 @@ class LearnerConfig:
     grad_clip: float = 10.0
     target_update_every: int = 10
     target_update_unit: str = "episodes"
+    replay_ratio: float = 0.0
+    weight_sync_every: int = 25
 
 
 @dataclass
 class ExploreConfig:
-    """Epsilon-greedy exploration, linear from ``eps_start`` to ``eps_end`` (then kept).
+    """Epsilon-greedy exploration: linear from ``eps_start`` to ``eps_end`` (then kept), or
+    Ape-X's fixed rate per env.
 
     Attributes:
         eps_start: initial exploration rate.
         eps_end: final exploration rate (kept after the decay).
         eps_decay_steps: env steps over which epsilon decays linearly.
+        per_env: instead of the schedule, env ``i`` of ``M`` (over all actors) explores at
+            ``apex_base ** (1 + apex_alpha * i / (M - 1))`` throughout (Ape-X; 0.4 and 7 there),
+            so some envs explore a lot and others act almost greedily.
+        apex_base: the base of those rates.
+        apex_alpha: their spread.
     """
 
     eps_start: float = 1.0
     eps_end: float = 0.1
     eps_decay_steps: int = 150_000
+    per_env: bool = False
+    apex_base: float = 0.4
+    apex_alpha: float = 7.0
 
 
 @dataclass
@@ -234,6 +249,12 @@ class RunConfig:
             RMSProp's first steps are several times ``learner.lr`` on every weight.
         device: ``cpu``, ``cuda`` or ``auto``.
         seed: seed for torch, numpy and the env (0 or more).
+        num_envs: envs each actor steps together, with one batched forward of the network;
+            each feeds its own replay stream (``kartrl train --envs``).
+        actors: actor processes on Ray, each with ``num_envs`` envs (``0``: act in the
+            learner's process; ``kartrl train --actors``; :mod:`kartrl.train.distributed`).
+        chunk_steps: with actor processes, steps of its envs an actor takes per call before it
+            hands the frames to the learner.
         torch_threads: torch intra-op threads (``0``: torch's default; see
             :mod:`kartrl.machine` for why the default is one).
     """
@@ -247,6 +268,9 @@ class RunConfig:
     init_optimizer: bool = False
     device: str = "auto"
     seed: int = 0
+    num_envs: int = 1
+    actors: int = 0
+    chunk_steps: int = 16
     torch_threads: int = 1
 
 
@@ -260,69 +284,6 @@ LEGACY = {
     f"train.{name}": f"{section}.{name}" for section, names in _MOVED.items() for name in names
 }
 """kartrl 0.1's ``train.<field>`` names and where each field lives now."""
-
-
-def _positive(x) -> bool:
-    return x > 0
-
-
-def _non_negative(x) -> bool:
-    return x >= 0
-
-
-def _unit(x) -> bool:
-    return 0 <= x <= 1
-
-
-def _known_kind(kind: str) -> bool:
-    return kind.split(":", 1)[0].lower() in ENV_KINDS
-
-
-RULES: tuple[Rule, ...] = (
-    Rule("env.kind", _known_kind, f"expected one of {tuple(ENV_KINDS)} (gym:<id>)"),
-    Rule("env.obs_height", lambda x: 8 <= x <= 2048, "need 8 to 2048 pixels (conv1 is 8x8)"),
-    Rule("env.obs_width", lambda x: 8 <= x <= 2048, "need 8 to 2048 pixels (conv1 is 8x8)"),
-    Rule("env.frame_skip", _positive, "need at least 1"),
-    Rule("env.max_episode_steps", lambda x: x is None or x >= 1, "need None or at least 1"),
-    Rule("env.reward_clip", _non_negative, "need >= 0 (0: no clipping)"),
-    Rule("env.stall_seconds", _non_negative, "need >= 0 (0: the env's own rule)"),
-    Rule("model.channels", lambda c: len(c) == 4 and min(c) >= 1, "need 4 positive widths"),
-    Rule("model.lstm_hidden", _positive, "need at least 1"),
-    choice("model.head", HEADS),
-    Rule("replay.seq_len", lambda x: x >= 2, "need at least 2 (a loss step and its target)"),
-    choice("replay.priority", PRIORITIES),
-    Rule("replay.priority_eps", _positive, "need > 0 (every sequence must stay sampleable)"),
-    Rule("replay.alpha", _non_negative, "need >= 0"),
-    Rule("replay.beta_start", _unit, "need 0 to 1"),
-    Rule("replay.beta_end", _unit, "need 0 to 1"),
-    Rule("replay.td_eta", _unit, "need 0 to 1"),
-    choice("replay.initial_state", ("zero", "stored")),
-    Rule("learner.learning_starts", _non_negative, "need >= 0"),
-    Rule("learner.train_every", _positive, "need at least 1"),
-    Rule("learner.batch_size", _positive, "need at least 1"),
-    Rule("learner.gamma", lambda x: 0 < x <= 1, "need 0 < gamma <= 1"),
-    choice("learner.optimizer", ("rmsprop", "adam")),
-    Rule("learner.lr", lambda x: 0 < x < math.inf, "need a positive step size"),
-    Rule("learner.rmsprop_alpha", lambda x: 0 < x < 1, "need 0 < alpha < 1"),
-    Rule("learner.optim_eps", _positive, "need > 0"),
-    choice("learner.loss", ("squared", "huber")),
-    Rule("learner.n_step", _positive, "need at least 1"),
-    Rule("learner.grad_clip", _non_negative, "need >= 0 (0: no clipping)"),
-    Rule("learner.target_update_every", _positive, "need at least 1"),
-    choice("learner.target_update_unit", ("episodes", "updates")),
-    Rule("explore.eps_start", _unit, "need 0 to 1"),
-    Rule("explore.eps_end", _unit, "need 0 to 1"),
-    Rule("explore.eps_decay_steps", _non_negative, "need >= 0"),
-    Rule("run.total_steps", _positive, "need at least 1"),
-    Rule("run.checkpoint_every", _non_negative, "need >= 0 (0: only at the end)"),
-    Rule("run.keep_checkpoints", _positive, "need at least 1"),
-    Rule("run.eval_episodes", _non_negative, "need >= 0 (0: none)"),
-    Rule("run.eval_seed", _non_negative, "need >= 0"),
-    choice("run.device", ("cpu", "cuda", "auto")),
-    Rule("run.seed", lambda x: 0 <= x < 2**63, "need 0 or more"),
-    Rule("run.torch_threads", _non_negative, "need >= 0 (0: torch's default)"),
-)
-"""Every check a :class:`Config` passes on creation (see :func:`kartrl.config.check_rules`)."""
 
 
 @dataclass
@@ -351,8 +312,12 @@ class Config(SectionedConfig):
                 f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
                 "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
             )
-        if r.capacity < 2 * r.seq_len:
-            raise ValueError(f"replay.capacity={r.capacity} must be at least 2 * seq_len")
+        streams = self.run.num_envs * max(1, self.run.actors)
+        if r.capacity < 2 * r.seq_len * streams:
+            raise ValueError(
+                f"replay.capacity={r.capacity} must be at least 2 * seq_len per env stream "
+                f"({streams} streams)"
+            )
         if self.env.stall_seconds > 0 and not env_kind(self.env.kind).stall_rule:
             raise ValueError(
                 f"env.stall_seconds is for envs with a stall rule (the built-in simulator), "

@@ -30,12 +30,20 @@ class SequenceReplay:
         cfg: replay section of the config.
         obs_shape: ``(H, W)`` of the frames.
         hidden_size: the model's LSTM size (stored only when ``cfg.initial_state == "stored"``).
+        streams: how many envs feed it; each writes its own stream (``stream=`` of :meth:`add`)
+            and sequences never cross streams.
     """
 
-    def __init__(self, cfg: ReplayConfig, obs_shape: tuple[int, int], hidden_size: int = 0):
+    def __init__(
+        self,
+        cfg: ReplayConfig,
+        obs_shape: tuple[int, int],
+        hidden_size: int = 0,
+        streams: int = 1,
+    ):
         self.cfg = cfg
         stored = cfg.initial_state == "stored"
-        self.store = FrameStore(cfg.capacity, obs_shape, hidden_size if stored else 0)
+        self.store = FrameStore(cfg.capacity, obs_shape, hidden_size if stored else 0, streams)
         self.sampler = SequenceSampler(
             self.store,
             cfg.seq_len,
@@ -58,6 +66,12 @@ class SequenceReplay:
         """Sequence starts that can be sampled."""
         return self.sampler.num_valid
 
+    @property
+    def inserted(self) -> int:
+        """Frames written since the replay was made, over all streams (the rate limiter's
+        denominator)."""
+        return int(self.store.writes.sum())
+
     def add(
         self,
         obs: np.ndarray,
@@ -67,14 +81,24 @@ class SequenceReplay:
         truncated: bool,
         episode_start: bool,
         hidden: np.ndarray | None = None,
+        stream: int = 0,
     ) -> None:
         """Store one step; see :meth:`FrameStore.add`."""
-        slot = self.store.add(obs, action, reward, terminated, truncated, episode_start, hidden)
+        slot = self.store.add(
+            obs, action, reward, terminated, truncated, episode_start, hidden, stream
+        )
         self.sampler.on_add(slot)
 
-    def add_last(self, obs: np.ndarray, hidden: np.ndarray | None = None) -> None:
+    def add_last(self, obs: np.ndarray, hidden: np.ndarray | None = None, stream: int = 0) -> None:
         """Store the final frame of the episode that just ended."""
-        self.sampler.on_add(self.store.add_last(obs, hidden))
+        self.sampler.on_add(self.store.add_last(obs, hidden, stream))
+
+    def abandon(self, stream: int) -> int:
+        """Drop ``stream``'s episode in progress (see :meth:`FrameStore.abandon`); returns how
+        many frames were dropped. Everything else in the replay stays."""
+        dropped = self.store.abandon(stream)
+        self.sampler.on_drop(dropped)
+        return len(dropped)
 
     def sample(self, batch_size: int, rng: np.random.Generator, beta: float = 1.0) -> SequenceBatch:
         """A minibatch of sequences; ``beta`` is the importance-sampling exponent (``td``)."""

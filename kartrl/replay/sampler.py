@@ -81,8 +81,14 @@ class SequenceSampler:
 
     def on_add(self, slot: int) -> None:
         """Refresh the starts whose window contains the just-written ``slot``."""
-        starts = (slot - np.arange(self.seq_len)) % self.store.capacity
-        self.refresh(starts)
+        self.refresh(self.store.starts_reaching(slot, self.seq_len))
+
+    def on_drop(self, slots: np.ndarray) -> None:
+        """Refresh the starts whose windows contained ``slots`` (a dropped partial episode)."""
+        if len(slots):
+            starts = np.unique(np.concatenate([self.store.starts_reaching(int(s), self.seq_len)
+                                               for s in slots]))  # fmt: skip
+            self.refresh(starts)
 
     def refresh(self, starts: np.ndarray) -> None:
         """Recompute validity and priority of ``starts``."""

@@ -41,6 +41,7 @@ __all__ = [
     "EPISODE_FIELDS",
     "UPDATE_FIELDS",
     "EVAL_FIELDS",
+    "THROUGHPUT_FIELDS",
 ]
 
 SCHEMA_VERSION = 3
@@ -58,6 +59,8 @@ EPISODE_FIELDS: dict[str, type] = {
     "race_time": np.float64,  # game seconds (NaN: not reported)
     "epsilon": np.float64,  # exploration rate at the episode end
     "wall_time": np.float64,  # unix time
+    "actor": np.int64,  # the actor process that drove it (0: the learner's own; -1: unknown)
+    "env": np.int64,  # which of that actor's envs (-1: unknown)
 }
 """Columns of ``run.h5/episodes``."""
 
@@ -87,3 +90,14 @@ EVAL_FIELDS: dict[str, type] = {
     "wall_time": np.float64,
 }
 """Columns of ``run.h5/evaluations`` (``kartrl eval``); absent in files that never had one."""
+
+THROUGHPUT_FIELDS: dict[str, type] = {
+    "step": np.int64,  # env steps so far
+    "wall_time": np.float64,  # unix time
+    "env_steps_per_s": np.float64,  # over the interval since the row before
+    "updates_per_s": np.float64,
+    "replay_ratio": np.float64,  # frames sampled per frame inserted, over the run so far
+    "actors": np.int64,  # actor processes (0: acting in the learner's process)
+    "envs": np.int64,  # envs in all
+}
+"""Columns of ``run.h5/throughput``: how fast the run went, a row every few seconds."""

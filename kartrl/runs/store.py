@@ -40,13 +40,15 @@ from kartrl.runs.schema import (
     EVAL_FIELDS,
     RUN_KIND,
     SCHEMA_VERSION,
+    THROUGHPUT_FIELDS,
     UPDATE_FIELDS,
 )
 from kartrl.runs.snapshot import load_snapshot, save_snapshot
 
 __all__ = ["ResumePoint", "RunStore"]
 
-_TABLES = {"episodes": EPISODE_FIELDS, "updates": UPDATE_FIELDS, "evaluations": EVAL_FIELDS}
+_TABLES = {"episodes": EPISODE_FIELDS, "updates": UPDATE_FIELDS, "evaluations": EVAL_FIELDS,
+           "throughput": THROUGHPUT_FIELDS}  # fmt: skip
 _MISSING = {np.int64: -1, np.float64: float("nan"), np.bool_: False}
 
 
@@ -155,6 +157,9 @@ class RunStore(Progress):
 
     def evaluation(self, row: dict[str, Any]) -> None:
         self.append_evaluation(row)
+
+    def throughput(self, row: dict[str, Any]) -> None:
+        self._append("throughput", row)
 
     def finish(self) -> None:
         self.flush()

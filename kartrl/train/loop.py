@@ -1,18 +1,21 @@
-"""The training loop, top to bottom (after CleanRL's single readable loop).
+"""The single-process training loop, top to bottom (after CleanRL's single readable loop).
 
-    env  = env_factory()                       # any Gymnasium env with (H, W) uint8 frames
+    envs = N envs from env_factory             # any Gymnasium env with (H, W) uint8 frames
     learner, replay, actor = ...
-    for step in range(start, total_steps):
-        epsilon = schedule(step)
-        actor.step(epsilon)                    # act, store (o, a, r, done) in the replay
-        if step >= learning_starts and step % train_every == 0:
+    while steps < total_steps:
+        epsilon = schedule(steps)
+        actor.step(epsilon)                    # N envs act, (o, a, r, done) go to the replay
+        steps += N
+        for each update the replay ratio asks for:
             learner.update(replay.sample(...)) # one gradient step on a minibatch of sequences
         checkpoint every checkpoint_every steps (greedy evaluation first, when
         run.eval_episodes > 0; checkpoints/best names the best); stop early when asked
     final checkpoint
 
-Everything is reported once, to a :class:`~kartrl.progress.Progress` object: the caller's, and,
-when a :class:`~kartrl.runs.RunStore` is given, the run folder too (a
+It is deterministic and resumes exactly, and it is the reference the distributed loop
+(:mod:`kartrl.train.distributed`, actor processes on Ray) is measured against. Everything is
+reported once, to a :class:`~kartrl.progress.Progress` object: the caller's, and, when a
+:class:`~kartrl.runs.RunStore` is given, the run folder too (a
 :class:`~kartrl.progress.Fanout` of both). The loop never prints.
 
 Stopping: pass a ``threading.Event`` (or any zero-argument callable returning ``True`` to stop).
@@ -23,9 +26,7 @@ checkpoint and returns with ``stopped=True``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -37,38 +38,14 @@ from kartrl.machine import use_threads
 from kartrl.progress import Fanout, Progress, StopFlag, should_stop
 from kartrl.replay import SequenceReplay
 from kartrl.runs import RunStore
-from kartrl.train.actor import Actor
+from kartrl.train.actor import Actor, make_vector_env
+from kartrl.train.keeper import RunKeeper, TrainResult, discrete_actions, seed_everything
 from kartrl.train.learner import Learner
-from kartrl.train.schedules import beta_schedule, epsilon_schedule
-from kartrl.train.validation import best_row, greedy_evaluation, rank
-from kartrl.train.warm_start import load_warm_start
+from kartrl.train.limiter import ReplayRatio
+from kartrl.train.meter import Throughput, report_status
+from kartrl.train.schedules import Exploration, beta_schedule
 
-__all__ = ["TrainResult", "train", "seed_everything"]
-
-
-@dataclass
-class TrainResult:
-    """How a training run ended."""
-
-    steps: int
-    episodes: int
-    updates: int
-    stopped: bool
-    checkpoint: Path | None
-    learner: Learner
-
-
-def seed_everything(seed: int) -> np.random.Generator:
-    """Seed torch and return the numpy generator the loop uses for sampling and exploration."""
-    torch.manual_seed(seed)
-    return np.random.default_rng(seed)
-
-
-def discrete_actions(env: gym.Env) -> int:
-    """The size of ``env``'s ``Discrete`` action space (a :class:`ValueError` for any other)."""
-    if not isinstance(env.action_space, gym.spaces.Discrete):
-        raise ValueError(f"need a Discrete action space, got {env.action_space}")
-    return int(env.action_space.n)
+__all__ = ["TrainResult", "train"]
 
 
 def train(
@@ -80,19 +57,22 @@ def train(
     stop: StopFlag = None,
     resume: bool = False,
 ) -> TrainResult:
-    """Train a DRQN on the env from ``env_factory`` as configured by ``cfg``.
+    """Train a DRQN on envs from ``env_factory`` as configured by ``cfg``.
+
+    With ``run.actors > 0`` this hands over to :func:`kartrl.train.distributed.train_distributed`
+    (actor processes on Ray); otherwise everything runs here.
 
     Args:
         cfg: full configuration.
         env_factory: callable returning a Gymnasium env with ``(H, W)`` uint8 observations
             matching ``cfg.env`` and a ``Discrete`` action space. It is called without
-            arguments, except for the training env with ``env.stall_seconds > 0``
+            arguments, except for the training envs with ``env.stall_seconds > 0``
             (``env_factory(stall_seconds=...)``); the evaluation env always gets none.
         progress: receives episode rows, update rows, evaluations, status and messages.
         run: run folder to write tables and checkpoints to (``None``: nothing is written).
-        stop: stop flag (``threading.Event`` or callable); checked after every env step.
+        stop: stop flag (``threading.Event`` or callable); checked after every step.
         resume: continue ``run`` from its newest resumable checkpoint: learner, optimiser,
-            replay contents, random states, the episode in progress and the step counter are
+            replay contents, random states, the episodes in progress and the step counter are
             restored, and table rows written after that checkpoint are dropped. With the same
             config (``total_steps`` may grow), the result equals an uninterrupted run. A run
             stopped before its first checkpoint starts again from step 0.
@@ -100,147 +80,107 @@ def train(
     Returns:
         a :class:`TrainResult` with the counters, the learner and the last checkpoint path.
     """
-    e, r = cfg.env, cfg.run
+    if cfg.run.actors > 0:
+        from kartrl.train.distributed import train_distributed  # lazy: optional dependency (ray)
+
+        return train_distributed(cfg, env_factory, progress=progress, run=run, stop=stop,
+                                 resume=resume)  # fmt: skip
+    e, r, lr = cfg.env, cfg.run, cfg.learner
     progress = progress or Progress()
     report = Fanout(progress, run) if run is not None else progress
     use_threads(r.torch_threads)
     rng = seed_everything(r.seed)
+    n = r.num_envs
 
-    # --- build: env, learner (online + target nets), replay, actor -------------------------
-    env = env_factory(stall_seconds=e.stall_seconds) if e.stall_seconds > 0 else env_factory()
-    n_actions = discrete_actions(env)
+    # --- build: envs, learner (online + target nets), replay, actor -------------------------
+    def training_env() -> gym.Env:
+        return env_factory(stall_seconds=e.stall_seconds) if e.stall_seconds else env_factory()
+
+    envs = make_vector_env(training_env, n)
+    n_actions = discrete_actions(envs.single_action_space)
     learner = Learner(cfg, n_actions)
-    replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.policy.hidden)
-    actor = Actor(
-        env, learner.policy, replay, rng, cfg.obs_shape,
-        e.stall_is_terminal, e.finish_is_terminal, e.reward_clip,
-    )  # fmt: skip
-    epsilon_at = epsilon_schedule(cfg.explore)
+    replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.policy.hidden, streams=n)
+    rngs = [rng] if n == 1 else rng.spawn(n)  # one env keeps the loop's own generator
+    actor = Actor(envs, learner.policy, replay, rngs, cfg.obs_shape,
+                  e.stall_is_terminal, e.finish_is_terminal, e.reward_clip)  # fmt: skip
+    explore = Exploration(cfg.explore, n)
     beta_at = beta_schedule(cfg.replay, r.total_steps)
+    ratio = ReplayRatio(cfg)
+    keeper = RunKeeper(cfg, run, report, env_factory, n_actions)
 
-    eval_env: gym.Env | None = None
-    best: dict[str, Any] | None = None
+    def save(step: int, evaluate: bool = True) -> Path | None:
+        return keeper.save(step, learner, epsilon=float(np.mean(explore(step))), rng=rng,
+                           actor=actor.state_dict(), replay_state=replay.state_dict(),
+                           evaluate=evaluate)  # fmt: skip
 
-    def checkpoint(step: int, epsilon: float, evaluate: bool = True) -> Path | None:
-        nonlocal eval_env, best
-        if run is None:
-            return None
-        row = None
-        if evaluate and r.eval_episodes > 0:
-            if eval_env is None:
-                eval_env = env_factory()
-            row = greedy_evaluation(learner.policy, eval_env, r.eval_episodes, r.eval_seed, step)
-            report.evaluation(row)
-            report.message(
-                f"evaluation at step {step:,}: {r.eval_episodes - row['dnf']}/{r.eval_episodes} "
-                f"finished, mean reward {row['reward_mean']:.1f}"
-            )
-        path = run.save_checkpoint(
-            step,
-            keep=r.keep_checkpoints,
-            config=cfg,
-            n_actions=n_actions,
-            learner=learner.state_dict(),
-            epsilon=epsilon,
-            torch_rng=torch.get_rng_state(),
-            numpy_rng=rng.bit_generator.state,
-            actor=actor.state_dict(),
-            replay_state=replay.state_dict(),
-        )
-        report.message(f"checkpoint {path.name}")
-        if row is not None and (best is None or rank(row) > rank(best)):
-            best = row
-            run.set_best(path)
-            report.message(f"best so far: {path.name}")
-        return path
+    def update(step: int) -> None:
+        """One gradient step, after env step ``step`` (its row says ``step + n``)."""
+        batch = replay.sample(lr.batch_size, rng, beta=beta_at(step))
+        info = learner.update(batch)
+        replay.update_priorities(batch, info.abs_td)
+        report.update({"step": step + n, "loss": info.loss, "mean_q": info.mean_q,
+                       "td_error": info.td_error, "grad_norm": info.grad_norm,
+                       "lr": info.lr})  # fmt: skip
 
     # --- start: fresh, from a warm start, or where the run stopped ---------------------------
-    start, notes = 0, []
-    point = run.resume_point() if resume and run is not None else None
-    if resume and run is None:
-        raise ValueError("resume=True needs the run to resume")
+    point, notes = keeper.begin(learner, resume)
+    start = 0
     if point is not None and point.checkpoint is not None:
         ckpt = point.checkpoint
-        learner.load_state_dict(ckpt.learner_state)
         replay.load_state_dict(point.replay_state)
         rng.bit_generator.state = ckpt.rng["numpy"]
         if ckpt.rng["torch"] is not None:
             torch.set_rng_state(ckpt.rng["torch"])
         actor.load_state_dict(ckpt.actor or {})
         start = ckpt.step
-        notes = [f"passed over {s}" for s in point.skipped]
-        notes.append(f"resumed from {ckpt.path.name} at step {start:,}")
     else:
-        if point is not None:
-            notes.append("no checkpoint yet: starting again from step 0")
-        if r.init_from:
-            warm = load_warm_start(cfg, n_actions)
-            moments = warm.optimizer_state if r.init_optimizer else None
-            learner.start_from(warm.model.state_dict(), moments)
-            notes.append(f"network from {r.init_from} (step {warm.step:,})")
-        actor.reset(seed=r.seed)
-    if point is not None:
-        run.truncate_after(start)
-        run.remove_temporaries()
-        best = best_row(run.read_table("evaluations"), r.eval_episodes, r.eval_seed, start)
-        run.set_best(run.checkpoint_path(best["step"]) if best is not None else None)
+        actor.reset(seeds=r.seed)
     report.start(r.total_steps)
     for note in notes:
         report.message(note)
 
-    steps_done, stopped, last_ckpt, epsilon = start, False, None, epsilon_at(start)
-    started = last_status = time.monotonic()
-    status_step, status_updates = start, learner.updates
-    lr = cfg.learner
+    steps, stopped = start, False
+    started, meter = time.monotonic(), Throughput(start, learner.updates)
+    every_update = not lr.replay_ratio  # the paper-style rule: one update every train_every
     try:
-        for step in range(start, r.total_steps):
-            epsilon = epsilon_at(step)
-            result = actor.step(epsilon, step=step + 1)
-            if result.done:
+        while steps < r.total_steps:
+            result = actor.step(explore(steps), step=steps + n)
+            for row in result.episodes:
                 learner.on_episode_end()
-                report.episode(result.episode)
+                report.episode(row)
 
-            # ALGO LOGIC: one learner update every train_every env steps after the warm-up
-            if step >= lr.learning_starts and step % lr.train_every == 0 and replay.num_sequences:
-                batch = replay.sample(lr.batch_size, rng, beta=beta_at(step))
-                info = learner.update(batch)
-                replay.update_priorities(batch, info.abs_td)
-                report.update({"step": step + 1, "loss": info.loss, "mean_q": info.mean_q,
-                               "td_error": info.td_error, "grad_norm": info.grad_norm,
-                               "lr": info.lr})  # fmt: skip
+            # ALGO LOGIC: the updates the replay ratio asks for, after the warm-up
+            if every_update:
+                due = sum(1 for s in range(steps, steps + n)
+                          if s >= lr.learning_starts and s % lr.train_every == 0)  # fmt: skip
+            else:
+                due = ratio.updates_due(replay.inserted, learner.updates)
+            for _ in range(due if replay.num_sequences else 0):
+                update(steps)
+            steps += n
 
-            if r.checkpoint_every and (step + 1) % r.checkpoint_every == 0:
-                last_ckpt = checkpoint(step + 1, epsilon)
-
-            now = time.monotonic()
-            if now - last_status >= 0.5:
-                dt = now - last_status
-                report.status(
-                    step=step + 1,
-                    episodes=learner.episodes,
-                    updates=learner.updates,
-                    epsilon=epsilon,
-                    steps_per_s=(step + 1 - status_step) / dt,
-                    updates_per_s=(learner.updates - status_updates) / dt,
-                    replay_frames=len(replay),
-                )
-                last_status, status_step, status_updates = now, step + 1, learner.updates
-
-            steps_done = step + 1
+            if (
+                r.checkpoint_every
+                and steps // r.checkpoint_every > (steps - n) // r.checkpoint_every
+            ):
+                save(steps)
+            if meter.due():
+                epsilon = float(np.mean(explore(steps)))
+                report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg)
             if should_stop(stop):
                 stopped = True
-                report.message(f"stop requested at step {step + 1}; saving")
+                report.message(f"stop requested at step {steps}; saving")
                 break
-        if last_ckpt is None or not last_ckpt.name.endswith(f"{steps_done:08d}.h5"):
-            last_ckpt = checkpoint(steps_done, epsilon, evaluate=not stopped) or last_ckpt
-        elapsed = time.monotonic() - started
+        epsilon = float(np.mean(explore(steps)))
+        report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg, last=True)
+        if not keeper.saved_at(steps):
+            save(steps, evaluate=not stopped)
         report.message(
-            f"{steps_done} steps, {learner.episodes} episodes, {learner.updates} updates "
-            f"in {elapsed:.1f} s"
+            f"{steps} steps, {learner.episodes} episodes, {learner.updates} updates "
+            f"in {time.monotonic() - started:.1f} s"
         )
     finally:
-        env.close()
-        if eval_env is not None:
-            eval_env.close()
+        envs.close()
+        keeper.close()
         report.finish()
-    return TrainResult(steps_done, learner.episodes, learner.updates, stopped, last_ckpt, learner)
+    return TrainResult(steps, learner.episodes, learner.updates, stopped, keeper.last, learner)

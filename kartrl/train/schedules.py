@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["LinearSchedule", "epsilon_schedule", "beta_schedule"]
+import numpy as np
+
+__all__ = ["Exploration", "LinearSchedule", "apex_epsilons", "beta_schedule", "epsilon_schedule"]
 
 
 @dataclass(frozen=True)
@@ -30,3 +32,25 @@ def epsilon_schedule(explore) -> LinearSchedule:
 def beta_schedule(replay_cfg, total_steps: int) -> LinearSchedule:
     """Importance-sampling exponent, ``beta_start`` -> ``beta_end`` over the whole run."""
     return LinearSchedule(replay_cfg.beta_start, replay_cfg.beta_end, total_steps)
+
+
+def apex_epsilons(base: float, alpha: float, n: int) -> np.ndarray:
+    """Ape-X's fixed rates: env ``i`` of ``n`` explores at ``base ** (1 + alpha * i / (n - 1))``
+    (``base`` for a single env)."""
+    i = np.arange(n)
+    return base ** (1 + alpha * i / max(1, n - 1))
+
+
+class Exploration:
+    """The exploration rate of each of ``n`` envs at an env step: the linear schedule for all,
+    or with ``explore.per_env`` Ape-X's fixed rates; envs ``first .. first + n - 1`` of ``total``
+    (an actor process's share of all envs)."""
+
+    def __init__(self, explore, n: int, first: int = 0, total: int | None = None):
+        self.per_env = bool(explore.per_env)
+        self.schedule = epsilon_schedule(explore)
+        rates = apex_epsilons(explore.apex_base, explore.apex_alpha, total or n)
+        self.rates = rates[first : first + n]
+
+    def __call__(self, step: int) -> float | np.ndarray:
+        return self.rates if self.per_env else self.schedule(step)

@@ -10,6 +10,7 @@ count below the run's progress, and says when there is nothing left to do. Both 
 
 from __future__ import annotations
 
+import importlib.util
 import re
 import shutil
 import time
@@ -20,6 +21,7 @@ from kartrl.config import Config, apply_overrides, build_config
 from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.factory import make_env_factory
 from kartrl.envs.registry import env_label, parse_env
+from kartrl.errors import KartrlError
 from kartrl.machine import resolve_device
 from kartrl.runs import RunStore, resolve_checkpoint
 from kartrl.runs.errors import RunError
@@ -54,11 +56,22 @@ def run_label(cfg: Config) -> str:
     return env_label(cfg.env.kind, cfg.env.track)
 
 
-def _changes(steps: int | None, checkpoint_every: int | None, device: str | None,
-             threads: int | None) -> list[str]:  # fmt: skip
-    given = {"run.total_steps": steps, "run.checkpoint_every": checkpoint_every,
-             "run.device": device, "run.torch_threads": threads}  # fmt: skip
-    return [f"{key}={value}" for key, value in given.items() if value is not None]
+def _changes(**given) -> list[str]:
+    """``--set`` texts for the options a user gave (``None``: not given)."""
+    keys = {"steps": "run.total_steps", "checkpoint_every": "run.checkpoint_every",
+            "device": "run.device", "threads": "run.torch_threads", "envs": "run.num_envs",
+            "actors": "run.actors"}  # fmt: skip
+    return [f"{keys[name]}={value}" for name, value in given.items() if value is not None]
+
+
+RAY_HINT = "pip install 'kartrl[ray]'"
+
+
+def check_ray(cfg: Config) -> None:
+    """With actor processes, Ray must be installed (a one-line error naming the install)."""
+    if cfg.run.actors > 0 and importlib.util.find_spec("ray") is None:
+        raise KartrlError(f"--actors {cfg.run.actors} runs actors on Ray, which is not "
+                          f"installed: {RAY_HINT}")  # fmt: skip
 
 
 def new_run(
@@ -75,6 +88,8 @@ def new_run(
     checkpoint_every: int | None = None,
     device: str | None = None,
     threads: int | None = None,
+    envs: int | None = None,
+    actors: int | None = None,
 ) -> RunStart:
     """Check everything, then create the run folder (default ``runs/<label>-<preset>-<time>``).
 
@@ -83,13 +98,15 @@ def new_run(
     """
     kind, _ = parse_env(env)
     sets = [*overrides, f"env.track={track}", f"run.seed={seed}", f"env.kind={env}",
-            *_changes(steps, checkpoint_every, device, threads)]  # fmt: skip
+            *_changes(steps=steps, checkpoint_every=checkpoint_every, device=device,
+                      threads=threads, envs=envs, actors=actors)]  # fmt: skip
     if env_kwargs:
         parse_env_kwargs(env_kwargs)
         sets.append(f"env.kwargs={env_kwargs}")
     if init_from is not None:  # record the file itself, not a pointer that moves on
         sets.append(f"run.init_from={resolve_checkpoint(init_from)}")
     cfg = build_config(preset, sets)
+    check_ray(cfg)
     probe = make_env_factory(cfg)()  # a missing adapter or bad kwargs fail here, not later
     n_actions = getattr(probe.action_space, "n", None)
     probe.close()
@@ -136,8 +153,10 @@ def resume_run(
     """
     folder = Path(folder)
     store = RunStore.open(folder)
-    cfg = apply_overrides(store.config, _changes(steps, checkpoint_every, device, threads))
+    cfg = apply_overrides(store.config, _changes(steps=steps, checkpoint_every=checkpoint_every,
+                                                 device=device, threads=threads))  # fmt: skip
     resolve_device(cfg.run.device)
+    check_ray(cfg)
     lock = RunLock(folder).acquire()
     try:
         done = store.progress()

@@ -1,0 +1,296 @@
+"""Training with actor processes on Ray: K actors with N envs each feed one learner.
+
+    actor 0 ─ N envs ─ batched forward ─┐   chunks of frames    ┌ weights every
+    ...                                 ├──────────────────────►│ learner.weight_sync_every
+    actor K-1 ─ N envs ─ batched fwd ──┘   (one stream per env) │ updates (object store)
+                                          learner (this process): replay, updates,
+                                          checkpoints; replay ratio held (limiter)
+
+This process is the learner (on its own core, or the GPU with ``run.device``). It owns the
+replay and the run folder, samples, updates, checkpoints and evaluates, exactly as the
+single-process loop (:mod:`kartrl.train.loop`) does, through the same
+:class:`~kartrl.train.keeper.RunKeeper`. Each :class:`ActorWorker` is a Ray actor process with
+one torch thread, ``run.num_envs`` envs and a copy of the network; it steps its envs
+``run.chunk_steps`` times per call and returns what it would have written to the replay
+(:mod:`kartrl.train.chunks`), with the rows of the episodes that ended. Its exploration is the
+schedule at the learner's env-step count, or Ape-X's fixed rate per env (``explore.per_env``).
+
+The replay ratio (:class:`~kartrl.train.limiter.ReplayRatio`) is held both ways: the learner
+waits for frames when it is ahead, and an actor gets no new work while the learner is more than
+a chunk per actor behind.
+
+Failures: an actor that dies is started again and its envs' episodes in progress are dropped
+from the replay (:meth:`~kartrl.replay.SequenceReplay.abandon`); nothing already complete in the
+replay is lost. Checkpoints hold the learner, the replay and the learner's random states but no
+actor state, so a resumed run (after Ctrl-C or ``kill -9`` of this process) starts new episodes
+in every env. It is not bit-for-bit reproducible (actors and learner race each other); the
+single-process loop is.
+
+Ray: a local cluster of this machine's cores is started (``ray.init``), or, with ``RAY_ADDRESS``
+set (``kartrl train --address``), an existing cluster is joined.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import ray
+import torch
+from ray.exceptions import RayActorError
+
+from kartrl.config import Config
+from kartrl.envs.factory import EnvFactory, make_env_factory
+from kartrl.machine import use_threads
+from kartrl.model import build_model
+from kartrl.progress import Fanout, Progress, StopFlag, should_stop
+from kartrl.replay import SequenceReplay
+from kartrl.runs import RunStore
+from kartrl.train.actor import Actor, make_vector_env
+from kartrl.train.chunks import ChunkRecorder, insert_chunk
+from kartrl.train.keeper import RunKeeper, TrainResult, discrete_actions, seed_everything
+from kartrl.train.learner import Learner
+from kartrl.train.limiter import ReplayRatio
+from kartrl.train.meter import Throughput, report_status
+from kartrl.train.schedules import Exploration, beta_schedule
+
+__all__ = ["ActorWorker", "actor_seed", "train_distributed"]
+
+
+def actor_seed(seed: int, actor: int, epoch: int) -> int:
+    """The env seed of ``actor`` in ``epoch`` (every start or restart is a new epoch, so no
+    two of them replay the same starts)."""
+    return int(np.random.SeedSequence([seed, actor, epoch]).generate_state(1)[0])
+
+
+class ActorWorker:
+    """One actor process: ``run.num_envs`` envs, a copy of the network, one torch thread.
+
+    Args:
+        config: the run's config as :meth:`Config.to_dict` gives it.
+        actor_id: which of the ``run.actors`` actors this is (its envs feed replay streams
+            ``actor_id * N .. actor_id * N + N - 1``).
+        seed: seeds its envs (``seed + i`` for env ``i``), its exploration and torch.
+    """
+
+    def __init__(self, config: dict[str, Any], actor_id: int, seed: int):
+        cfg = Config.from_dict(config)
+        use_threads(1)
+        torch.manual_seed(seed)
+        e, n = cfg.env, cfg.run.num_envs
+        factory = make_env_factory(cfg)
+        stall = {"stall_seconds": e.stall_seconds} if e.stall_seconds else {}
+        envs = make_vector_env(lambda: factory(**stall), n)
+        n_actions = discrete_actions(envs.single_action_space)
+        self.model = build_model(cfg.obs_shape, n_actions, cfg.model).eval()
+        stored = cfg.replay.initial_state == "stored"
+        self.recorder = ChunkRecorder(cfg.obs_shape, cfg.model.lstm_hidden if stored else 0)
+        rngs = np.random.default_rng(seed).spawn(n)
+        first = actor_id * n
+        self.actor = Actor(envs, self.model, self.recorder, rngs, cfg.obs_shape,
+                           e.stall_is_terminal, e.finish_is_terminal, e.reward_clip,
+                           streams=range(first, first + n), actor_id=actor_id)  # fmt: skip
+        self.explore = Exploration(cfg.explore, n, first=first, total=n * cfg.run.actors)
+        self.actor.reset(seeds=seed)
+
+    def pid(self) -> int:
+        """This process's id (tests kill it)."""
+        return os.getpid()
+
+    def run(self, weights: dict[str, np.ndarray] | None, steps: int, env_step: int) -> dict:
+        """Take ``steps`` steps of every env with ``weights`` (``None``: the ones it has),
+        exploring as at the learner's ``env_step``; returns the chunk, the finished episodes'
+        rows and the env steps taken."""
+        if weights is not None:
+            self.model.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+        rows = []
+        for _ in range(steps):
+            rows += self.actor.step(self.explore(env_step)).episodes
+        return {"chunk": self.recorder.take(), "rows": rows, "steps": steps * self.actor.n}
+
+
+class _Actors:
+    """The Ray actor handles, their work in flight and the weights each has."""
+
+    def __init__(self, cfg: Config, epoch: int):
+        self.cfg, self.epoch, self.restarts = cfg, epoch, 0
+        self.remote = ray.remote(num_cpus=1, max_restarts=0)(ActorWorker)
+        self.handles = [self._start(k) for k in range(cfg.run.actors)]
+        self.pending: dict[Any, int] = {}
+        self.idle = set(range(cfg.run.actors))
+        self.version = [-1] * cfg.run.actors
+
+    def _start(self, k: int):
+        seed = actor_seed(self.cfg.run.seed, k, self.epoch + self.restarts)
+        return self.remote.remote(self.cfg.to_dict(), k, seed)
+
+    def launch(self, k: int, weights_ref, version: int, env_step: int) -> None:
+        sent = weights_ref if self.version[k] != version else None
+        ref = self.handles[k].run.remote(sent, self.cfg.run.chunk_steps, env_step)
+        self.pending[ref] = k
+        self.version[k] = version
+        self.idle.discard(k)
+
+    def restart(self, k: int) -> None:
+        ray.kill(self.handles[k], no_restart=True)
+        self.restarts += 1
+        self.handles[k] = self._start(k)
+        self.version[k] = -1
+
+    def pids(self) -> list[int]:
+        return ray.get([handle.pid.remote() for handle in self.handles])
+
+    def close(self) -> None:
+        for handle in self.handles:
+            ray.kill(handle, no_restart=True)
+
+
+def _publish(learner: Learner):
+    state = learner.policy.state_dict()
+    return ray.put({k: v.detach().cpu().numpy() for k, v in state.items()})
+
+
+def _start_ray(cfg: Config) -> bool:
+    """Start a local Ray (or join ``RAY_ADDRESS``); ``False`` when one was already running."""
+    if ray.is_initialized():
+        return False
+    options = {"include_dashboard": False, "log_to_driver": False, "logging_level": "ERROR"}
+    if not os.environ.get("RAY_ADDRESS"):
+        options["num_cpus"] = max(cfg.run.actors, os.cpu_count() or 1)
+    ray.init(**options)
+    return True
+
+
+def train_distributed(
+    cfg: Config,
+    env_factory: EnvFactory,
+    *,
+    progress: Progress | None = None,
+    run: RunStore | None = None,
+    stop: StopFlag = None,
+    resume: bool = False,
+) -> TrainResult:
+    """Train with ``run.actors`` actor processes; the arguments of :func:`kartrl.train.train`
+    (``env_factory`` makes the learner's evaluation env; the actors make theirs from the
+    config)."""
+    r, lr = cfg.run, cfg.learner
+    progress = progress or Progress()
+    report = Fanout(progress, run) if run is not None else progress
+    use_threads(r.torch_threads)
+    rng = seed_everything(r.seed)
+    probe = env_factory()
+    n_actions = discrete_actions(probe.action_space)
+    probe.close()
+    learner = Learner(cfg, n_actions)
+    streams = r.actors * r.num_envs
+    replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.policy.hidden, streams=streams)
+    ratio, beta_at = ReplayRatio(cfg), beta_schedule(cfg.replay, r.total_steps)
+    explore = Exploration(cfg.explore, streams)
+    keeper = RunKeeper(cfg, run, report, env_factory, n_actions)
+
+    def save(step: int, evaluate: bool = True) -> Path | None:
+        return keeper.save(step, learner, epsilon=float(np.mean(explore(step))), rng=rng,
+                           actor=None, replay_state=replay.state_dict(),
+                           evaluate=evaluate)  # fmt: skip
+
+    def update(step: int) -> None:
+        batch = replay.sample(lr.batch_size, rng, beta=beta_at(step))
+        info = learner.update(batch)
+        replay.update_priorities(batch, info.abs_td)
+        report.update({"step": step, "loss": info.loss, "mean_q": info.mean_q,
+                       "td_error": info.td_error, "grad_norm": info.grad_norm,
+                       "lr": info.lr})  # fmt: skip
+
+    def catch_up(step: int) -> None:
+        """The updates the frames in already paid for (a checkpoint holds the ratio)."""
+        while replay.num_sequences and ratio.updates_due(replay.inserted, learner.updates):
+            update(step)
+
+    point, notes = keeper.begin(learner, resume)
+    steps = 0
+    if point is not None and point.checkpoint is not None:
+        replay.load_state_dict(point.replay_state)
+        rng.bit_generator.state = point.checkpoint.rng["numpy"]
+        steps = point.step
+        dropped = sum(replay.abandon(s) for s in range(streams))  # their actors start anew
+        notes.append(f"{dropped} frames of episodes in progress dropped; new episodes start")
+    report.start(r.total_steps)
+    for note in notes:
+        report.message(note)
+
+    owns_ray = _start_ray(cfg)
+    actors = _Actors(cfg, epoch=steps)
+    report.message(f"actor processes: {actors.pids()}")
+    version, weights = 0, _publish(learner)
+    slack = r.actors * r.num_envs * r.chunk_steps
+    stopped, started = False, time.monotonic()
+    meter = Throughput(steps, learner.updates)
+    report.message(f"{r.actors} actors x {r.num_envs} envs on Ray; replay ratio {ratio.ratio:g}")
+    try:
+        while steps < r.total_steps:
+            for k in sorted(actors.idle):
+                learner_behind = replay.num_sequences and not ratio.may_insert(
+                    replay.inserted, learner.updates, slack
+                )
+                if not learner_behind:
+                    actors.launch(k, weights, version, steps)
+            due = ratio.updates_due(replay.inserted, learner.updates) if replay.num_sequences else 0
+            if due:
+                update(steps)
+                if learner.updates % lr.weight_sync_every == 0:
+                    version, weights = version + 1, _publish(learner)
+            timeout = 0 if due else 1.0
+            ready, _ = ray.wait(list(actors.pending), num_returns=1, timeout=timeout) \
+                if actors.pending else ([], [])  # fmt: skip
+            for ref in ready:
+                k = actors.pending.pop(ref)
+                actors.idle.add(k)
+                try:
+                    out = ray.get(ref)
+                except RayActorError:
+                    dropped = sum(
+                        replay.abandon(s) for s in range(k * r.num_envs, (k + 1) * r.num_envs)
+                    )
+                    actors.restart(k)
+                    report.message(f"actor {k} died: restarted, {dropped} frames of its "
+                                   "episodes in progress dropped; actor processes: "
+                                   f"{actors.pids()}")  # fmt: skip
+                    continue
+                insert_chunk(replay, out["chunk"])
+                before, steps = steps, steps + out["steps"]
+                for row in out["rows"]:
+                    learner.on_episode_end()
+                    report.episode({**row, "step": steps})
+                if (
+                    r.checkpoint_every
+                    and steps // r.checkpoint_every > before // r.checkpoint_every
+                ):
+                    catch_up(steps)
+                    save(steps)
+            if meter.due():
+                epsilon = float(np.mean(explore(steps)))
+                report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg)
+            if should_stop(stop):
+                stopped = True
+                report.message(f"stop requested at step {steps}; saving")
+                break
+        if not stopped:
+            catch_up(steps)
+        epsilon = float(np.mean(explore(steps)))
+        report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg, last=True)
+        if not keeper.saved_at(steps):
+            save(steps, evaluate=not stopped)
+        report.message(
+            f"{steps} steps, {learner.episodes} episodes, {learner.updates} updates "
+            f"in {time.monotonic() - started:.1f} s"
+        )
+    finally:
+        actors.close()
+        if owns_ray:
+            ray.shutdown()
+        keeper.close()
+        report.finish()
+    return TrainResult(steps, learner.episodes, learner.updates, stopped, keeper.last, learner)

@@ -1,0 +1,161 @@
+"""What every training loop does around the learning: checkpoints, the greedy evaluation that
+comes with each, the ``best`` pointer, and picking up a run where it stopped.
+
+:class:`RunKeeper` is shared by the single-process loop (:mod:`kartrl.train.loop`) and the
+distributed one (:mod:`kartrl.train.distributed`), so both write the same run folder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from kartrl.config import Config
+from kartrl.envs.factory import EnvFactory
+from kartrl.progress import Progress
+from kartrl.runs import RunStore
+from kartrl.runs.store import ResumePoint
+from kartrl.train.learner import Learner
+from kartrl.train.validation import best_row, greedy_evaluation, rank
+from kartrl.train.warm_start import load_warm_start
+
+__all__ = ["RunKeeper", "TrainResult", "discrete_actions", "seed_everything"]
+
+
+@dataclass
+class TrainResult:
+    """How a training run ended."""
+
+    steps: int
+    episodes: int
+    updates: int
+    stopped: bool
+    checkpoint: Path | None
+    learner: Learner
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed torch and return the numpy generator the loop uses for sampling and exploration."""
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def discrete_actions(space: gym.Space) -> int:
+    """The size of a ``Discrete`` action space (a :class:`ValueError` for any other)."""
+    if not isinstance(space, gym.spaces.Discrete):
+        raise ValueError(f"need a Discrete action space, got {space}")
+    return int(space.n)
+
+
+class RunKeeper:
+    """Checkpoints and evaluations of one run.
+
+    Args:
+        cfg: the run's config.
+        run: its folder (``None``: nothing is written, nothing evaluated).
+        report: where evaluations and messages go.
+        env_factory: makes the evaluation env (called without arguments, once, when needed).
+        n_actions: the env's action count (written into checkpoints).
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        run: RunStore | None,
+        report: Progress,
+        env_factory: EnvFactory,
+        n_actions: int,
+    ):
+        self.cfg, self.run, self.report = cfg, run, report
+        self.env_factory, self.n_actions = env_factory, n_actions
+        self.eval_env: gym.Env | None = None
+        self.best: dict[str, Any] | None = None
+        self.last: Path | None = None
+
+    def begin(self, learner: Learner, resume: bool) -> tuple[ResumePoint | None, list[str]]:
+        """Start the run: ``(resume point, notes)``. On a resume the learner gets the
+        checkpoint's state (the caller restores the rest from the point), rows newer than it
+        are dropped and ``best`` is recomputed; a new run may start from ``run.init_from``."""
+        r, notes = self.cfg.run, []
+        point = None
+        if resume:
+            if self.run is None:
+                raise ValueError("resume=True needs the run to resume")
+            point = self.run.resume_point()
+            notes += [f"passed over {s}" for s in point.skipped]
+            if point.checkpoint is not None:
+                learner.load_state_dict(point.checkpoint.learner_state)
+                notes.append(f"resumed from {point.checkpoint.path.name} at step {point.step:,}")
+            else:
+                notes.append("no checkpoint yet: starting again from step 0")
+            self.run.truncate_after(point.step)
+            self.run.remove_temporaries()
+            self.best = best_row(self.run.read_table("evaluations"), r.eval_episodes,
+                                 r.eval_seed, point.step)  # fmt: skip
+            self.run.set_best(self.run.checkpoint_path(self.best["step"]) if self.best else None)
+        if (point is None or point.checkpoint is None) and r.init_from:
+            warm = load_warm_start(self.cfg, self.n_actions)
+            learner.start_from(warm.model.state_dict(), warm.optimizer_state if r.init_optimizer
+                               else None)  # fmt: skip
+            notes.append(f"network from {r.init_from} (step {warm.step:,})")
+        return point, notes
+
+    def save(
+        self,
+        step: int,
+        learner: Learner,
+        *,
+        epsilon: float,
+        rng: np.random.Generator,
+        actor: dict[str, Any] | None,
+        replay_state: dict[str, Any],
+        evaluate: bool = True,
+    ) -> Path | None:
+        """Evaluate (when ``run.eval_episodes > 0`` and ``evaluate``), then write a checkpoint
+        and its replay snapshot; returns the checkpoint (``None`` without a run folder)."""
+        r = self.cfg.run
+        if self.run is None:
+            return None
+        row = None
+        if evaluate and r.eval_episodes > 0:
+            if self.eval_env is None:
+                self.eval_env = self.env_factory()
+            row = greedy_evaluation(learner.policy, self.eval_env, r.eval_episodes, r.eval_seed,
+                                    step)  # fmt: skip
+            self.report.evaluation(row)
+            self.report.message(
+                f"evaluation at step {step:,}: {r.eval_episodes - row['dnf']}/{r.eval_episodes} "
+                f"finished, mean reward {row['reward_mean']:.1f}"
+            )
+        path = self.run.save_checkpoint(
+            step,
+            keep=r.keep_checkpoints,
+            config=self.cfg,
+            n_actions=self.n_actions,
+            learner=learner.state_dict(),
+            epsilon=epsilon,
+            torch_rng=torch.get_rng_state(),
+            numpy_rng=rng.bit_generator.state,
+            actor=actor,
+            replay_state=replay_state,
+        )
+        self.report.message(f"checkpoint {path.name}")
+        if row is not None and (self.best is None or rank(row) > rank(self.best)):
+            self.best = row
+            self.run.set_best(path)
+            self.report.message(f"best so far: {path.name}")
+        self.last = path
+        return path
+
+    def saved_at(self, step: int) -> bool:
+        """Whether the last checkpoint written is of ``step``."""
+        return self.last is not None and self.last.name.endswith(f"{step:08d}.h5")
+
+    def close(self) -> None:
+        if self.eval_env is not None:
+            self.eval_env.close()
