@@ -215,3 +215,26 @@ def test_best_row_ranks_finishes_before_reward_and_keeps_to_its_own_rows():
     assert best_row(table, episodes=10, seed=1000)["step"] == 30  # 40: other seed, 50: 5 races
     assert best_row(table, episodes=10, seed=1000, up_to=25)["step"] == 20
     assert best_row(table, episodes=10, seed=1000, up_to=5) is None
+
+
+def test_three_envs_resume_exactly_from_a_checkpoint(tmp_path):
+    """The vectorized single-process loop: 3 envs, a checkpoint mid-episode, resumed, equals a
+    straight run (tables, weights, the replay's streams)."""
+    from kartrl.runs import RunStore
+
+    def cfg(total):
+        return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=90",
+                                     "run.num_envs=3", "learner.replay_ratio=4"])  # fmt: skip
+
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    a = train(cfg(270), make_env_factory(cfg(270)), run=RunStore.create(straight, cfg(270)))
+    train(cfg(90), make_env_factory(cfg(90)), run=RunStore.create(resumed, cfg(90)))
+    store = RunStore.open(resumed)
+    store.update_config(cfg(270))
+    b = train(cfg(270), make_env_factory(cfg(270)), run=store, resume=True)
+    assert a.steps == b.steps == 270 and a.updates == b.updates > 0
+    sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    ta, tb = RunStore.open(straight), RunStore.open(resumed)
+    for table, column in (("episodes", "reward"), ("episodes", "env"), ("updates", "loss")):
+        assert np.array_equal(ta.read_table(table)[column], tb.read_table(table)[column])
