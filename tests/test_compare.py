@@ -7,18 +7,20 @@ import io
 import json
 import math
 
+import h5py
 import pytest
 
-from kartrl.config import build_config
+from kartrl.config import LEGACY, Config, build_config
 from kartrl.runs import RunStore
+from kartrl.runs.atomic import atomic_h5
 from kartrl.runs.compare import (
     SEED_KEY,
     bootstrap_ci,
     compare_runs,
-    config_value,
     estimate,
     run_metrics,
 )
+from kartrl.runs.schema import CHECKPOINT_KIND, SCHEMA_VERSION
 from kartrl.sweep import SweepSpec, plan_sweep
 from kartrl.visualize.compare import plot_comparison
 
@@ -29,7 +31,8 @@ EVAL_STEPS = (250, 500, 750, 1000)
 def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4, episodes=8):
     """A run folder with ``episodes`` training episodes every 125 steps (the one ending at
     ``first_finish`` and all after it finished), the loop's evaluations at EVAL_STEPS, a
-    ``kartrl eval`` row that must be ignored, and a checkpoint pointer at the budget."""
+    ``kartrl eval`` row that must be ignored, and a checkpoint at the budget (its header only:
+    its step is what is read)."""
     with RunStore.create(path, cfg) as run:
         for i in range(episodes):
             step = (i + 1) * 125
@@ -37,8 +40,8 @@ def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4
             run.append_episode({"step": step, "reward": 1.0, "length": 125, "finished": done,
                                 "race_time": 50.0 if done else math.nan})  # fmt: skip
         for step, rate, t in zip(EVAL_STEPS, rates, times, strict=True):
-            run.append_evaluation({"step": step, "episodes": cfg.train.eval_episodes,
-                                   "epsilon": 0.0, "seed": cfg.train.eval_seed,
+            run.append_evaluation({"step": step, "episodes": cfg.run.eval_episodes,
+                                   "epsilon": 0.0, "seed": cfg.run.eval_seed,
                                    "finish_rate": rate, "dnf": 0, "reward_mean": 0.0,
                                    "race_time_mean": math.nan if t is None else t})  # fmt: skip
         # a `kartrl eval` row at the last step: other episodes and seed, all finished
@@ -46,16 +49,17 @@ def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4
                                "finish_rate": 1.0, "race_time_mean": 1.0})  # fmt: skip
     ckpt = path / "checkpoints"
     ckpt.mkdir()
-    (ckpt / f"step_{TOTAL:08d}.h5").write_bytes(b"")  # only its name is read here
+    with atomic_h5(ckpt / f"step_{TOTAL:08d}.h5", CHECKPOINT_KIND, SCHEMA_VERSION, cfg) as f:
+        f.attrs["step"] = TOTAL
     (ckpt / "latest").write_text(f"step_{TOTAL:08d}.h5\n")
     return path
 
 
 def cfg_for(head, seed, lr=None):
-    sets = [f"train.total_steps={TOTAL}", "train.eval_episodes=4", f"model.head={head}",
-            f"train.seed={seed}"]  # fmt: skip
+    sets = [f"run.total_steps={TOTAL}", "run.eval_episodes=4", f"model.head={head}",
+            f"run.seed={seed}"]  # fmt: skip
     if lr is not None:
-        sets.append(f"train.lr={lr}")
+        sets.append(f"learner.lr={lr}")
     return build_config("tiny", sets)
 
 
@@ -92,19 +96,19 @@ def test_arms_are_grouped_by_config_less_the_seed(runs):
     cmp = compare_runs([runs])
     names = [a.name for a in cmp.arms]
     assert sorted(names) == sorted([
-        "model.head=plain,train.lr=0.00025",
-        "model.head=dueling,train.lr=0.00025",
-        "model.head=plain,train.lr=0.001",
+        "model.head=plain,learner.lr=0.00025",
+        "model.head=dueling,learner.lr=0.00025",
+        "model.head=plain,learner.lr=0.001",
     ])  # fmt: skip
     by = {a.name: a for a in cmp.arms}
-    assert by["model.head=plain,train.lr=0.00025"].seeds == [0, 1, 2]
-    assert by["model.head=dueling,train.lr=0.00025"].seeds == [0, 1]
-    assert by["model.head=plain,train.lr=0.001"].seeds == [0]
+    assert by["model.head=plain,learner.lr=0.00025"].seeds == [0, 1, 2]
+    assert by["model.head=dueling,learner.lr=0.00025"].seeds == [0, 1]
+    assert by["model.head=plain,learner.lr=0.001"].seeds == [0]
     assert not any("not complete" in n for n in cmp.notes)
 
 
 def test_a_run_without_a_finish_counts_as_such_not_as_zero(runs):
-    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,train.lr=0.00025"]
+    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,learner.lr=0.00025"]
     assert (arm.n, arm.reached) == (3, 2)
     steps = arm.estimates["steps_to_first_finish"]
     # first finishes at 375 and 500, the third censored at its budget of 1000 (not 0, not left
@@ -129,7 +133,7 @@ def test_intervals_contain_the_mean_and_small_arms_do_not_crash(runs):
                 assert e.low <= e.mean <= e.high, (arm.name, name, e)
             elif e.n == 1:
                 assert e.mean is not None and e.low is None and e.high is None
-    equal = {a.name: a for a in cmp.arms}["model.head=dueling,train.lr=0.00025"]
+    equal = {a.name: a for a in cmp.arms}["model.head=dueling,learner.lr=0.00025"]
     auc = equal.estimates["auc"]
     assert auc.low == auc.mean == auc.high  # both seeds alike: a zero-width interval
     assert bootstrap_ci([1.0]) is None and bootstrap_ci([]) is None
@@ -167,7 +171,7 @@ def test_the_plot_is_written(runs, tmp_path):
 
 
 def test_curves_leave_out_race_times_of_no_finished_race(runs):
-    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,train.lr=0.00025"]
+    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,learner.lr=0.00025"]
     rate = arm.curve("finish_rate")
     assert list(rate.steps) == list(EVAL_STEPS) and list(rate.n) == [3, 3, 3, 3]
     assert rate.mean[-1] == pytest.approx((1.0 + 0.75 + 0.0) / 3)
@@ -179,8 +183,8 @@ def test_curves_leave_out_race_times_of_no_finished_race(runs):
 
 def test_sweep_folders_give_the_arm_names(tmp_path):
     spec = SweepSpec(track="farm", preset="tiny", grid={"model.head": ["plain", "dueling"]},
-                     seeds=[0, 1], overrides=[f"train.total_steps={TOTAL}",
-                                              "train.eval_episodes=4"])  # fmt: skip
+                     seeds=[0, 1], overrides=[f"run.total_steps={TOTAL}",
+                                              "run.eval_episodes=4"])  # fmt: skip
     plan = plan_sweep(spec)
     (tmp_path / "sweep.json").write_text(json.dumps(plan.to_json()))
     for i, run in enumerate(plan.runs[:3]):  # the last run is not started yet
@@ -194,14 +198,27 @@ def test_sweep_folders_give_the_arm_names(tmp_path):
     assert [a.name for a in alone.arms] == ["head=dueling"]
 
 
-def test_config_access_takes_train_keys_as_aliases():
-    cfg = build_config("tiny", ["train.seed=7"]).to_dict()
-    assert config_value(cfg, SEED_KEY) == 7
-    moved = {**cfg, "run": {"seed": 7}, "train": {k: v for k, v in cfg["train"].items()
-                                                  if k != "seed"}}  # fmt: skip
-    assert config_value(moved, "train.seed") == 7  # `train.seed` moved to `run.seed`
-    with pytest.raises(KeyError):
-        config_value(cfg, "train.nope")
+def test_config_access_takes_train_keys_as_aliases(tmp_path):
+    """The seed key resolves through the config's aliases, and a run written with kartrl 0.1's
+    ``train`` section (``train.seed``, ``train.total_steps``, ...) reads as today's layout."""
+    assert Config.resolve_key(SEED_KEY) == Config.resolve_key("train.seed") == ("run", "seed")
+    with pytest.raises(ValueError, match="unknown config"):
+        Config.resolve_key("train.nope")
+    make_run(tmp_path / "new", cfg_for("plain", 0), 250, (0, 0.5, 1, 1))
+    old = make_run(tmp_path / "old", cfg_for("plain", 7), 500, (0, 0, 1, 1))
+    layout = cfg_for("plain", 7).to_dict()
+    layout["train"] = {}
+    for name, where in LEGACY.items():  # move every moved field back into `train`
+        section, field = where.split(".")
+        layout["train"][name.partition(".")[2]] = layout[section].pop(field)
+    assert layout["train"]["seed"] == 7 and "seed" not in layout["run"]
+    with h5py.File(old / "run.h5", "r+") as f:
+        f.attrs["config"] = json.dumps(layout)
+    m = run_metrics(old)
+    assert (m.seed, m.total_steps, m.first_finish_step, list(m.eval_steps)) == (
+        7, TOTAL, 500, list(EVAL_STEPS))  # fmt: skip
+    (arm,) = compare_runs([tmp_path]).arms  # the same config but for the seed: one arm
+    assert arm.seeds == [0, 7]
 
 
 def _render(table) -> str:

@@ -4,7 +4,10 @@ and resumed (tiny preset, ``python -m kartrl train`` children)."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
+import subprocess
 import sys
 import time
 
@@ -12,12 +15,16 @@ import numpy as np
 import pytest
 
 from kartrl.config import build_config
+from kartrl.envs.factory import make_env_factory
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore
+from kartrl.runs.atomic import atomic_h5
 from kartrl.runs.compare import compare_runs
+from kartrl.runs.lock import RunLock
+from kartrl.runs.schema import CHECKPOINT_KIND, SCHEMA_VERSION
 from kartrl.sweep import (
+    SweepLock,
     SweepSpec,
-    _locked,
     build_spec,
     load_spec,
     parse_grid,
@@ -27,9 +34,9 @@ from kartrl.sweep import (
     run_state,
     run_sweep,
 )
-from kartrl.train import make_env_factory, train
+from kartrl.train import train
 
-SETS = ["train.total_steps=200", "train.checkpoint_every=100", "train.eval_episodes=1"]
+SETS = ["run.total_steps=200", "run.checkpoint_every=100", "run.eval_episodes=1"]
 
 
 def tiny_spec(**kw) -> SweepSpec:
@@ -46,16 +53,17 @@ def test_plan_names_arms_and_runs_in_order():
         "head=plain,lr=0.001/seed-0", "head=plain,lr=0.001/seed-1",
         "head=dueling,lr=0.001/seed-0", "head=dueling,lr=0.001/seed-1",
     ]  # fmt: skip
-    assert plan.grid == {"model.head": ["plain", "dueling"], "train.lr": ["0.001"]}
+    # the old name train.lr is an alias of learner.lr: the plan says the new one
+    assert plan.grid == {"model.head": ["plain", "dueling"], "learner.lr": ["0.001"]}
     run = plan.runs[1]
     cfg = plan.config(run)
-    assert (cfg.model.head, cfg.train.lr, cfg.train.seed, cfg.train.total_steps) == (
+    assert (cfg.model.head, cfg.learner.lr, cfg.run.seed, cfg.run.total_steps) == (
         "plain", 0.001, 1, 200)  # fmt: skip
     cmd = plan.new_command(run, __import__("pathlib").Path("S"), "PY")
     assert cmd[:14] == ["PY", "-m", "kartrl", "train", "--track", "farm", "--preset", "tiny",
                         "--seed", "1", "--run-dir", "S/head=plain,lr=0.001/seed-1", "--set",
-                        "train.total_steps=200"]  # fmt: skip
-    assert cmd[-4:] == ["--set", "model.head=plain", "--set", "train.lr=0.001"]
+                        "run.total_steps=200"]  # fmt: skip
+    assert cmd[-4:] == ["--set", "model.head=plain", "--set", "learner.lr=0.001"]
     assert [a.name for a in plan_sweep(tiny_spec(grid={})).arms] == ["base"]
 
 
@@ -64,6 +72,7 @@ def test_plan_names_arms_and_runs_in_order():
     [
         ({"grid": {"train.lr": ["1e-3", "0.001"]}}, "same arm twice"),
         ({"grid": {"train.seed": ["1", "2"]}}, "--seeds"),
+        ({"grid": {"run.seed": ["1", "2"]}}, "--seeds"),
         ({"grid": {"seed": ["1", "2"]}}, "--seeds"),
         ({"overrides": ["env.track=raceway"]}, "--track"),
         ({"grid": {"model.nope": ["1"]}}, "unknown config field"),
@@ -82,17 +91,18 @@ def test_bad_plans_are_refused_before_anything_runs(change, match, tmp_path):
 def test_spec_file_and_options(tmp_path):
     path = tmp_path / "spec.toml"
     path.write_text(
-        'track = "farm"\npreset = "tiny"\nseeds = [0, 1, 2]\nset = ["train.total_steps=200"]\n\n'
-        '[grid]\n"model.head" = ["paper", "plain"]\n"train.lr" = [2.5e-4, 1e-4]\n'
+        'track = "farm"\npreset = "tiny"\nseeds = [0, 1, 2]\nset = ["run.total_steps=200"]\n\n'
+        '[grid]\n"model.head" = ["paper", "plain"]\n"learner.lr" = [2.5e-4, 1e-4]\n'
     )
     spec = load_spec(path)
-    assert spec.seeds == [0, 1, 2] and spec.overrides == ["train.total_steps=200"]
-    assert list(spec.grid) == ["model.head", "train.lr"]
+    assert spec.seeds == [0, 1, 2] and spec.overrides == ["run.total_steps=200"]
+    assert list(spec.grid) == ["model.head", "learner.lr"]
     assert len(plan_sweep(spec).runs) == 2 * 2 * 3
-    merged = build_spec(path, seeds="4,5", grid=["train.lr=1e-3"], overrides=["train.gamma=0.5"])
-    assert merged.seeds == [4, 5] and merged.grid["train.lr"] == ["1e-3"]
+    merged = build_spec(path, seeds="4,5", grid=["learner.lr=1e-3"],
+                        overrides=["learner.gamma=0.5"])  # fmt: skip
+    assert merged.seeds == [4, 5] and merged.grid["learner.lr"] == ["1e-3"]
     assert merged.grid["model.head"] == ["paper", "plain"]
-    assert merged.overrides == ["train.total_steps=200", "train.gamma=0.5"]
+    assert merged.overrides == ["run.total_steps=200", "learner.gamma=0.5"]
     assert parse_grid(["model.head=paper, plain"]) == {"model.head": ["paper", "plain"]}
     assert parse_seeds("0,1,2") == [0, 1, 2]
     bad = tmp_path / "bad.toml"
@@ -119,20 +129,27 @@ def test_another_plan_is_refused_and_a_superset_accepted(tmp_path):
                      progress=progress)  # fmt: skip
     assert any("extends the recorded sweep by 2 run(s)" in m for m in progress.messages)
     assert read_plan(folder)["seeds"] == [0, 1] and len(more.runs) == 4
-    with _locked(folder), pytest.raises(ValueError, match="another sweep is running"):
+    with SweepLock(folder), pytest.raises(ValueError, match="another sweep is running"):
         run_sweep(tiny_spec(seeds=[0, 1]), folder)
 
 
+def checkpoint_header(run, cfg, step):
+    """A checkpoint file with only its header: enough for ``RunStore.progress``."""
+    (run / "checkpoints").mkdir(exist_ok=True)
+    with atomic_h5(run / "checkpoints" / f"step_{step:08d}.h5", CHECKPOINT_KIND,
+                   SCHEMA_VERSION, cfg) as f:  # fmt: skip
+        f.attrs["step"] = step
+    (run / "checkpoints" / "latest").write_text(f"step_{step:08d}.h5\n")
+
+
 def test_run_states(tmp_path):
-    cfg = build_config("tiny", ["train.total_steps=200"])
+    cfg = build_config("tiny", ["run.total_steps=200"])
     assert run_state(tmp_path / "none") == "new"
     RunStore.create(tmp_path / "empty", cfg)
     assert run_state(tmp_path / "empty") == "empty"
     for name, step in (("partial", 100), ("complete", 200)):
         RunStore.create(tmp_path / name, cfg)
-        (tmp_path / name / "checkpoints").mkdir()
-        (tmp_path / name / "checkpoints" / f"step_{step:08d}.h5").write_bytes(b"")
-        (tmp_path / name / "checkpoints" / "latest").write_text(f"step_{step:08d}.h5\n")
+        checkpoint_header(tmp_path / name, cfg, step)
         assert run_state(tmp_path / name) == name
     (tmp_path / "foreign").mkdir()
     (tmp_path / "foreign" / "run.h5").write_bytes(b"not hdf5")
@@ -150,20 +167,32 @@ def test_a_failing_child_is_reported_with_its_log(tmp_path):
     assert "--seed 3" in run.log.read_text() and "exit status 1" in run.note
 
 
+def test_a_run_another_trainer_holds_fails_in_one_line(tmp_path):
+    """One writer per run: the child refuses a run folder another process trains (its
+    writer.lock), and the sweep says who holds it."""
+    spec = tiny_spec(grid={}, seeds=[0])
+    plan = plan_sweep(spec)
+    run = tmp_path / "s" / plan.runs[0].name
+    RunStore.create(run, plan.config(plan.runs[0]))  # no checkpoint yet: it would be resumed
+    with RunLock(run):
+        result = run_sweep(spec, tmp_path / "s", progress=RecordingProgress())
+    (outcome,) = result.runs
+    assert (outcome.action, outcome.returncode) == ("failed", 2)
+    assert f"is being trained by pid {os.getpid()}" in outcome.note
+    assert run_state(run) == "empty"
+
+
 # --- a real sweep ---------------------------------------------------------------------------
 class CtrlCWhenBothRun(RecordingProgress):
-    """Raises KeyboardInterrupt in the sweep's thread as a Ctrl-C does, once two children have
-    run for over a second (younger ones might have missed the terminal's SIGINT, and the sweep
-    sends them one). These children are not in a terminal: they get no SIGINT and finish."""
+    """Raises KeyboardInterrupt in the sweep's thread, as a Ctrl-C without the sweep's handler
+    does, once two children run. The sweep sends the children nothing, and these are not in a
+    terminal: they get no SIGINT and finish."""
 
-    both_since = None
     fired = False
 
     def status(self, **fields):
         super().status(**fields)
-        if fields["running"] >= 2 and self.both_since is None:
-            self.both_since = time.monotonic()
-        if self.both_since and time.monotonic() - self.both_since > 1.2 and not self.fired:
+        if fields["running"] >= 2 and not self.fired:
             self.fired = True
             raise KeyboardInterrupt
 
@@ -179,7 +208,8 @@ def test_sweep_stopped_part_way_then_resumed(tmp_path):
     cut = train(cfg, make_env_factory(cfg), run=RunStore.create(folder / dueling0.name, cfg),
                 stop=lambda: next(calls) >= 99)  # fmt: skip
     assert cut.steps == 100 and run_state(folder / dueling0.name) == "partial"
-    # ... and dueling/seed-1 before its first checkpoint
+    # ... and dueling/seed-1 before its first checkpoint: `kartrl train --resume` starts it
+    # again from step 0
     RunStore.create(folder / dueling1.name, plan.config(dueling1))
     assert run_state(folder / dueling1.name) == "empty"
 
@@ -192,17 +222,20 @@ def test_sweep_stopped_part_way_then_resumed(tmp_path):
         (dueling0.name, "pending", False),
         (dueling1.name, "pending", False),
     ]
-    assert any(f"{dueling1.name}: it had a run.h5 but no checkpoint: removed" in m
-               for m in progress.messages)  # fmt: skip
     assert any("Ctrl-C" in m for m in progress.messages)
-    assert run_state(folder / dueling1.name) == "new"
+    assert run_state(folder / dueling1.name) == "empty"  # left as it was, not removed
 
-    second = run_sweep(spec, folder, parallel=2, progress=RecordingProgress())
+    progress = RecordingProgress()
+    second = run_sweep(spec, folder, parallel=2, progress=progress)
     assert not second.stopped and second.complete and not second.failed
-    assert [r.action for r in second.runs] == ["skipped", "skipped", "resumed", "started"]
+    assert [r.action for r in second.runs] == ["skipped", "skipped", "resumed", "resumed"]
+    assert "starts again from step 0" in second.runs[3].note
+    assert any(f"{dueling1.name}: resumed (it had no checkpoint yet" in m
+               for m in progress.messages)  # fmt: skip
     for run in second.runs:
-        assert run_state(run.path) == "complete"
-    assert "--resume" in (folder / "logs" / f"{dueling0.name}.log").read_text()
+        assert run_state(run.path) == "complete" and (run.steps, run.total_steps) == (200, 200)
+    for run in (dueling0, dueling1):
+        assert "--resume" in (folder / "logs" / f"{run.name}.log").read_text()
     resumed = RunStore.open(folder / dueling0.name).read_table("episodes")["step"]
     assert resumed.max() <= 200 and np.all(np.diff(resumed) > 0)
 
@@ -219,7 +252,7 @@ def test_sweep_stopped_part_way_then_resumed(tmp_path):
 def test_a_stop_flag_asks_the_children_to_save_and_stop(tmp_path):
     folder = tmp_path / "sweep"
     spec = tiny_spec(
-        grid={}, seeds=[0], overrides=["train.total_steps=100000", "train.checkpoint_every=100"]
+        grid={}, seeds=[0], overrides=["run.total_steps=100000", "run.checkpoint_every=100"]
     )
     run = folder / "base" / "seed-0"
     result = run_sweep(spec, folder, stop=lambda: (run / "checkpoints" / "latest").is_file(),
@@ -234,7 +267,7 @@ def test_a_stop_flag_asks_the_children_to_save_and_stop(tmp_path):
 CTRL_C_DRIVER = """
 import json, sys
 from kartrl.sweep import SweepSpec, run_sweep
-sets = ["train.total_steps=100000", "train.checkpoint_every=100"]
+sets = ["run.total_steps=100000", "run.checkpoint_every=100"]
 spec = SweepSpec("farm", "tiny", {}, [0], sets)
 result = run_sweep(spec, sys.argv[1])
 print(json.dumps([[r.action, r.complete, r.returncode, r.note] for r in result.runs]
@@ -244,10 +277,6 @@ print(json.dumps([[r.action, r.complete, r.returncode, r.note] for r in result.r
 
 def test_ctrl_c_in_the_terminal_stops_the_sweep_and_its_children_save(tmp_path):
     """A Ctrl-C reaches the whole foreground process group: the sweep and its child."""
-    import os
-    import signal
-    import subprocess
-
     folder = tmp_path / "sweep"
     latest = folder / "base" / "seed-0" / "checkpoints" / "latest"
     sweep = subprocess.Popen([sys.executable, "-c", CTRL_C_DRIVER, str(folder)],
@@ -270,8 +299,6 @@ def test_ctrl_c_in_the_terminal_stops_the_sweep_and_its_children_save(tmp_path):
 
 
 def test_python_dash_m_kartrl_is_the_cli():
-    import subprocess
-
     out = subprocess.run([sys.executable, "-m", "kartrl", "--version"], capture_output=True,
                          text=True, check=True)  # fmt: skip
     assert out.stdout.startswith("kartrl ")

@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from kartrl.errors import KartrlError
 from kartrl.runs.compare import Comparison
@@ -29,12 +30,10 @@ def plot_comparison(comparison: Comparison, path: str | Path) -> Path:
     """Draw the arms' evaluation curves (see the module docstring) into the PNG ``path``.
 
     Raises:
-        KartrlError: no run of any arm has a greedy evaluation (``train.eval_episodes=0``).
+        KartrlError: no run of any arm has a greedy evaluation (``run.eval_episodes=0``).
     """
-    from matplotlib.figure import Figure
-
     if not any(len(r.eval_steps) for r in comparison.runs):
-        raise KartrlError("no run has greedy evaluations (train.eval_episodes > 0): no curves")
+        raise KartrlError("no run has greedy evaluations (run.eval_episodes > 0): no curves")
     fig = Figure(figsize=(10, 7), layout="constrained")
     ax_rate, ax_time = fig.subplots(2, 1, sharex=True, squeeze=True)
     pct = f"{100 * comparison.confidence:g} %"
