@@ -1,10 +1,10 @@
 """The ``kartrl`` command line: parses options, builds a config, calls the core.
 
 One module per group of commands (:mod:`~kartrl.cli.train`, :mod:`~kartrl.cli.race`,
-:mod:`~kartrl.cli.runs`, :mod:`~kartrl.cli.visualize`), registered here. Heavy libraries (torch,
-the simulator) are imported inside the commands, marked ``# lazy: CLI start-up``, so
-``kartrl --help`` answers at once. Bad input is reported as one line on stderr with exit
-code 2 (:func:`kartrl.cli.common.user_errors`).
+:mod:`~kartrl.cli.runs`, :mod:`~kartrl.cli.sweep`, :mod:`~kartrl.cli.visualize`), registered
+here. Heavy libraries (torch, the simulator) are imported inside the commands, marked
+``# lazy: CLI start-up``, so ``kartrl --help`` answers at once. Bad input is reported as one
+line on stderr with exit code 2 (:func:`kartrl.cli.common.user_errors`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from kartrl import __version__
 from kartrl.cli.common import console
 from kartrl.cli.race import eval_command, race
 from kartrl.cli.runs import runs_app
+from kartrl.cli.sweep import sweep
 from kartrl.cli.train import train
 from kartrl.cli.visualize import visualize
 
@@ -53,6 +54,7 @@ app.command()(train)
 app.command()(race)
 app.command("eval")(eval_command)
 app.command()(visualize)
+app.command()(sweep)
 app.add_typer(runs_app, name="runs")
 
 

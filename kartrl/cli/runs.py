@@ -1,4 +1,4 @@
-"""``kartrl runs``: list, inspect and export run folders."""
+"""``kartrl runs``: list, inspect, export and compare run folders."""
 
 from __future__ import annotations
 
@@ -8,11 +8,12 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from kartrl.cli.common import AsJson, console, fmt_time, user_errors
+from kartrl.cli.common import AsJson, console, err_console, fail, fmt_time, user_errors
 
-runs_app = typer.Typer(help="List, inspect and export run folders.", no_args_is_help=True)
+runs_app = typer.Typer(help="List, inspect, export and compare run folders.", no_args_is_help=True)
 
 
 @runs_app.command("list")
@@ -125,3 +126,50 @@ def runs_export(
         done, total = evaluation["episodes"] - evaluation["dnf"], evaluation["episodes"]
         mean = fmt_time(evaluation["race_time_mean"])
         console.print(f"races: {done}/{total} finished, mean time {mean} s")
+
+
+@runs_app.command("compare")
+def runs_compare(
+    paths: Annotated[
+        list[str],
+        typer.Argument(
+            metavar="DIR...",
+            help="Sweep folders (their sweep.json names the arms), run folders, or folders "
+            "holding runs.",
+        ),
+    ],
+    as_json: Annotated[
+        bool, typer.Option("--json", metavar="", help="Print the arms and runs as JSON only.")
+    ] = False,
+    as_csv: Annotated[
+        bool, typer.Option("--csv", metavar="", help="Print one CSV row per arm only.")
+    ] = False,
+    plot: Annotated[
+        str | None,
+        typer.Option(
+            metavar="FILE.png",
+            help="Also draw each arm's greedy-evaluation curves across seeds, with bands.",
+        ),
+    ] = None,
+):
+    """Per-arm means over seeds with 95 % bootstrap intervals: steps to the first finish, AUC."""
+    if as_json and as_csv:
+        raise fail("--json and --csv: choose one")
+    with user_errors():
+        from kartrl.runs.compare import compare_runs  # lazy: CLI start-up
+        from kartrl.visualize.compare import plot_comparison  # lazy: CLI start-up
+
+        comparison = compare_runs(paths)
+        drawn = plot_comparison(comparison, plot) if plot is not None else None
+    side = err_console if as_json or as_csv else console  # stdout holds only the data then
+    if as_json:  # the notes are in it
+        sys.stdout.write(json.dumps(comparison.to_dict(), indent=2) + "\n")
+    elif as_csv:
+        sys.stdout.write(comparison.to_csv())
+    else:
+        console.print(comparison.table())
+    if not as_json:
+        for note in comparison.notes:
+            side.print(f"[dim]{escape(note)}[/]", highlight=False)
+    if drawn is not None:
+        side.print(f"curves: {drawn}", highlight=False, markup=False)
