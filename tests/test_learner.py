@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from kartrl.config import build_config
@@ -142,3 +143,39 @@ def test_n_step_targets_sum_rewards_up_to_the_sequence_end_or_termination():
     assert torch.isclose(y[1, 2], r[1, 2] + g * r[1, 3])
     one = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g, n_step=1)
     assert torch.equal(one, sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g))
+
+
+def test_value_rescaling_is_inverted_exactly_and_shrinks_large_returns():
+    from kartrl.train.learner import value_rescale, value_unscale
+
+    x = torch.tensor([-500.0, -3.0, -0.1, 0.0, 0.2, 7.0, 1200.0], dtype=torch.float64)
+    assert torch.allclose(value_unscale(value_rescale(x, 1e-3), 1e-3), x, rtol=1e-9, atol=1e-9)
+    assert value_rescale(torch.tensor(1200.0), 1e-3) < 40
+
+
+def test_a_moving_average_acts_and_is_what_the_checkpoint_races(tmp_path):
+    """With learner.average the policy is an EMA of the online network: it moves toward it by
+    (1 - decay) per update, and the checkpoint's model is the average, its online kept too."""
+    from kartrl.replay import SequenceReplay
+    from kartrl.runs import RunStore, load_checkpoint
+
+    cfg = build_config("tiny", ["learner.average=0.9"])
+    learner = Learner(cfg, 5)
+    before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
+    replay = SequenceReplay(cfg.replay, cfg.obs_shape)
+    rng = np.random.default_rng(0)
+    for t in range(40):
+        replay.add(rng.integers(0, 256, cfg.obs_shape, dtype=np.uint8), t % 5, 1.0, False,
+                   t == 39, t == 0)  # fmt: skip
+    replay.add_last(np.zeros(cfg.obs_shape, np.uint8))
+    learner.update(replay.sample(4, rng))
+    online, average = learner.online.state_dict(), learner.policy.state_dict()
+    key = "lstm.weight_ih_l0"
+    assert learner.policy is not learner.online
+    assert torch.allclose(average[key], 0.9 * before[key] + 0.1 * online[key], atol=1e-6)
+    run = RunStore.create(tmp_path / "r", cfg)
+    path = run.save_checkpoint(1, config=cfg, n_actions=5, learner=learner.state_dict(),
+                               epsilon=0.1)  # fmt: skip
+    ckpt = load_checkpoint(path)
+    assert torch.equal(ckpt.model.state_dict()[key], average[key])
+    assert torch.equal(ckpt.learner_state["online"][key], online[key])

@@ -212,3 +212,15 @@ def test_action_sets():
     assert set(ACTION_SETS) >= {"paper", "mk64", "fine"}
     env = make_env("farm", obs_size=(32, 32), action_set="mk64")
     assert env.action_space.n == 12
+
+
+def test_progress_reward_pays_the_metres_driven_along_the_centre_line():
+    plain = make_env("farm", obs_size=(32, 32), action_set=None, seed=3)
+    paid = make_env("farm", obs_size=(32, 32), action_set=None, seed=3, progress_reward=0.5)
+    gas = np.array([0, 0, 1, 0, 0], np.float32)
+    start = paid.unwrapped._distance
+    extra = 0.0
+    for _ in range(120):
+        extra += paid.step(gas)[1] - plain.step(gas)[1]
+    travelled = paid.unwrapped._distance - start
+    assert travelled > 20 and extra == pytest.approx(0.5 * travelled, rel=1e-6)

@@ -64,6 +64,8 @@ RULES: tuple[Rule, ...] = (
     choice("learner.target_update_unit", ("episodes", "updates")),
     Rule("learner.replay_ratio", _non_negative, "need >= 0 (0: from learner.train_every)"),
     Rule("learner.weight_sync_every", _positive, "need at least 1"),
+    Rule("learner.value_rescaling", _non_negative, "need >= 0 (0: off)"),
+    Rule("learner.average", lambda x: 0 <= x < 1, "need 0 (off) <= average < 1"),
     Rule("explore.eps_start", _unit, "need 0 to 1"),
     Rule("explore.eps_end", _unit, "need 0 to 1"),
     Rule("explore.eps_decay_steps", _non_negative, "need >= 0"),

@@ -182,8 +182,13 @@ class LearnerConfig:
             seq_len`` per update), held by the loop and, with actor processes, by the rate
             limiter of :mod:`kartrl.train.limiter`; ``0``: one update every ``train_every``
             env steps, which is ``batch_size * seq_len / train_every`` (16 in the cpu preset).
-        weight_sync_every: with actor processes, publish the online network to them every this
-            many updates.
+        weight_sync_every: with actor processes, publish the acting network to them every
+            this many updates.
+        value_rescaling: ``eps`` of R2D2's value rescaling ``h(x) = sign(x)(sqrt(|x|+1)-1) +
+            eps x`` (1e-3 there): the networks learn ``h(Q)`` (``0``: off, the paper's Q).
+        average: decay per update of a moving average of the online network that acting,
+            evaluations and checkpoints use (``0``: the online network; 0.99-0.999 smooth
+            the greedy policy from update to update).
     """
 
     learning_starts: int = 2_000
@@ -202,6 +207,8 @@ class LearnerConfig:
     target_update_unit: str = "episodes"
     replay_ratio: float = 0.0
     weight_sync_every: int = 25
+    value_rescaling: float = 0.0
+    average: float = 0.0
 
 
 @dataclass

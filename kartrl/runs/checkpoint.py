@@ -46,9 +46,11 @@ class Checkpoint:
         config: the run's config.
         n_actions: size of the action space.
         step: env steps done when it was written.
-        model: the online network.
+        model: the network that acts and races: the online network, or its moving average
+            when the run kept one (``learner.average``).
         learner_state: the learner's state (what :meth:`Learner.load_state_dict` takes):
-            ``online``, ``target``, ``optimizer`` (``None`` when absent) and ``counters``.
+            ``online``, ``target``, ``optimizer`` (``None`` when absent), ``counters`` and
+            ``average`` (``None`` without one).
         epsilon: exploration rate at save time.
         rng: ``{"torch": uint8 tensor or None, "numpy": bit-generator state dict}``.
         schema_version: the file's schema version (1 cannot be resumed from).
@@ -126,6 +128,8 @@ def save_checkpoint(
         g.attrs["counters"] = json.dumps(learner["counters"])
         _write_tensors(g.create_group("online"), learner["online"])
         _write_tensors(g.create_group("target"), learner["target"])
+        if learner.get("average") is not None:
+            _write_tensors(g.create_group("average"), learner["average"])
         if learner.get("optimizer") is not None:
             _write_optimizer(g.create_group("optimizer"), learner["optimizer"])
         rng = f.create_group("rng")
@@ -264,6 +268,9 @@ def load_checkpoint(
         names = ("online", "target") if version >= 3 else ("model", "target")
         online = _read_tensors(root[names[0]], path, like, device, version)
         target = _read_tensors(root[names[1]], path, like, device, version)
+        average = None
+        if version >= 3 and "average" in root:
+            average = _read_tensors(root["average"], path, like, device, version)
         optimizer = None
         if "optimizer" in root:
             optimizer = _read_optimizer(root["optimizer"], path, list(model.parameters()))
@@ -282,10 +289,10 @@ def load_checkpoint(
             actor.update({k: read_array(v, path) for k, v in members(f["actor"], path)})
         snapshot = f.attrs.get("replay_snapshot")
         snapshot = None if snapshot is None else str(snapshot)
-    model.load_state_dict(online)
+    model.load_state_dict(average if average is not None else online)
     model.to(device).eval()
     learner_state = {"online": online, "target": target, "optimizer": optimizer,
-                     "counters": counters}  # fmt: skip
+                     "counters": counters, "average": average}  # fmt: skip
     return Checkpoint(
         path=path,
         config=config,

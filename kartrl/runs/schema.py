@@ -15,6 +15,7 @@ Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
             rng_numpy (JSON of numpy's bit-generator state), complete (written last)
     learner/online/<state_dict key>     online network tensors          (v3; v1-2: model/)
     learner/target/<state_dict key>     target network tensors          (v3; v1-2: target/)
+    learner/average/<state_dict key>    the moving average of the online network, when kept
     learner/optimizer/state/<i>/<key>   optimiser per-parameter tensors; attrs param_groups
     learner attrs counters              JSON: updates, episodes, target syncs (v1-2: root)
     rng/torch                       torch CPU RNG state (uint8)

@@ -100,8 +100,8 @@ class RunKeeper:
             self.run.set_best(self.run.checkpoint_path(self.best["step"]) if self.best else None)
         if (point is None or point.checkpoint is None) and r.init_from:
             warm = load_warm_start(self.cfg, self.n_actions)
-            learner.start_from(warm.model.state_dict(), warm.optimizer_state if r.init_optimizer
-                               else None)  # fmt: skip
+            learner.start_from(warm.learner_state["online"],
+                               warm.optimizer_state if r.init_optimizer else None)  # fmt: skip
             notes.append(f"network from {r.init_from} (step {warm.step:,})")
         return point, notes
 

@@ -32,7 +32,21 @@ __all__ = [
     "UpdateResult",
     "sequence_targets",
     "sequence_loss",
+    "value_rescale",
+    "value_unscale",
 ]
+
+
+def value_rescale(x: torch.Tensor, eps: float) -> torch.Tensor:
+    """R2D2's ``h(x) = sign(x) (sqrt(|x| + 1) - 1) + eps x``: the network learns ``h(Q)``, so
+    long horizons and large returns stay in a small range."""
+    return torch.sign(x) * (torch.sqrt(x.abs() + 1.0) - 1.0) + eps * x
+
+
+def value_unscale(x: torch.Tensor, eps: float) -> torch.Tensor:
+    """The inverse of :func:`value_rescale`."""
+    root = (torch.sqrt(1.0 + 4.0 * eps * (x.abs() + 1.0 + eps)) - 1.0) / (2.0 * eps)
+    return torch.sign(x) * (root.pow(2) - 1.0)
 
 
 def sequence_targets(
@@ -42,6 +56,7 @@ def sequence_targets(
     gamma: float,
     double_dqn: bool = False,
     n_step: int = 1,
+    rescale: float = 0.0,
 ) -> torch.Tensor:
     """TD targets ``y`` of shape ``(N, L)``; column ``L-1`` is zero (it has no successor).
 
@@ -58,6 +73,8 @@ def sequence_targets(
         gamma: discount.
         double_dqn: choose the bootstrap action with the online network.
         n_step: most reward steps per target (1: the paper's one-step Q-learning).
+        rescale: with ``eps > 0`` the networks hold ``h(Q)`` (:func:`value_rescale`): the
+            bootstrap values are unscaled, the return is summed, and the target is ``h`` of it.
     """
     with torch.no_grad():
         nxt = q_target[:, 1:]
@@ -66,6 +83,8 @@ def sequence_targets(
             boot = nxt.gather(-1, best).squeeze(-1)
         else:
             boot = nxt.max(dim=-1).values  # boot[:, j]: value of the frame after step j
+        if rescale > 0:
+            boot = value_unscale(boot, rescale)
         rewards, done = batch.rewards[:, :-1], batch.terminated[:, :-1]
         valid = batch.loss_mask[:, :-1]  # step j is a real transition inside the episode
         steps = rewards.shape[1]
@@ -82,6 +101,8 @@ def sequence_targets(
                 alive = extend * (1.0 - done[:, j])
                 target = torch.where(extend > 0, acc + disc * alive * boot[:, j], target)
             y[:, t] = target
+        if rescale > 0:
+            y = value_rescale(y, rescale)
         return F.pad(y, (0, 1))
 
 
@@ -123,7 +144,9 @@ class Learner:
 
     Its whole state is one nested dict, :meth:`state_dict` (after Acme's ``TrainingState``):
     checkpoints save and restore it as one group, and nothing outside reaches into its parts.
-    The network to act with is :attr:`policy`.
+    The network to act with is :attr:`policy`: the online network, or with
+    ``learner.average > 0`` an exponential moving average of it (Polyak averaging, updated
+    after every step), which actors act with, evaluations race and checkpoints ship.
 
     Args:
         cfg: the full config (its model and learner sections are used).
@@ -138,6 +161,9 @@ class Learner:
         self.online: DRQN = build_model(cfg.obs_shape, n_actions, cfg.model).to(self.device)
         self.target: DRQN = copy.deepcopy(self.online)
         self.target.eval().requires_grad_(False)
+        self.average: DRQN | None = None
+        if cfg.learner.average > 0:
+            self.average = copy.deepcopy(self.online).eval().requires_grad_(False)
         self.optimizer = self._make_optimizer()
         self.updates = 0
         self.episodes = 0
@@ -146,8 +172,17 @@ class Learner:
 
     @property
     def policy(self) -> DRQN:
-        """The network actors act with (in one process: the online network itself)."""
-        return self.online
+        """The network actors act with and evaluations race: the online network itself, or its
+        moving average (``learner.average``)."""
+        return self.average if self.average is not None else self.online
+
+    @torch.no_grad()
+    def _update_average(self) -> None:
+        decay = self.cfg.learner.average
+        for avg, new in zip(self.average.parameters(), self.online.parameters(), strict=True):
+            avg.lerp_(new, 1.0 - decay)
+        for avg, new in zip(self.average.buffers(), self.online.buffers(), strict=True):
+            avg.copy_(new)
 
     def _make_optimizer(self) -> torch.optim.Optimizer:
         t = self.cfg.learner
@@ -191,13 +226,16 @@ class Learner:
         batch = batch.to(self.device)
         self.online.train()
         q, q_target = self.q_values(batch)
-        targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn, t.n_step)
+        targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn, t.n_step,
+                                   t.value_rescaling)  # fmt: skip
         loss, delta = sequence_loss(q, targets, batch, t.loss)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         max_norm = t.grad_clip if t.grad_clip > 0 else float("inf")
         grad_norm = float(torch.nn.utils.clip_grad_norm_(self.online.parameters(), max_norm))
         self.optimizer.step()
+        if self.average is not None:
+            self._update_average()
         self.updates += 1
         self._maybe_sync("updates")
         mask = batch.loss_mask
@@ -218,6 +256,8 @@ class Learner:
         hyperparameters (step size included)."""
         self.online.load_state_dict(model_state)
         self.sync_target()
+        if self.average is not None:
+            self.average.load_state_dict(model_state)
         if optimizer_state is not None:
             groups = self.optimizer.state_dict()["param_groups"]
             self.optimizer.load_state_dict(
@@ -234,18 +274,23 @@ class Learner:
         }
 
     def state_dict(self) -> dict:
-        """Online, target and optimiser state plus counters (torch-style nested dict)."""
-        return {
+        """Online, target, (averaged) and optimiser state plus counters (a nested dict)."""
+        state = {
             "online": self.online.state_dict(),
             "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "counters": self.counters(),
         }
+        if self.average is not None:
+            state["average"] = self.average.state_dict()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         """Restore from :meth:`state_dict` (a checkpoint's ``learner_state``)."""
         self.online.load_state_dict(state["online"])
         self.target.load_state_dict(state["target"])
+        if self.average is not None:
+            self.average.load_state_dict(state.get("average") or state["online"])
         if state.get("optimizer") is not None:
             self.optimizer.load_state_dict(state["optimizer"])
         counters = state.get("counters", {})

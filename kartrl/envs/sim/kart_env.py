@@ -63,7 +63,10 @@ class KartEnv(gym.Env):
     the next one in order pays ``landmark_reward × (1 + 2k / (K - 1))`` for the k-th of the race's
     K landmarks, so landmarks pay more the closer they are to the finish (1× to 3×). Finishing
     pays ``finish_reward`` on top. Every game frame costs ``step_cost``. Driving backwards
-    pays nothing, and a landmark is paid once.
+    pays nothing, and a landmark is paid once. With ``progress_reward > 0`` every metre of
+    progress along the centre line also pays that much, and every metre back costs it (the
+    course-progress reward of Fuchs et al. 2021, beside or, with ``landmark_reward=0``, instead
+    of the paper's landmarks).
 
     ## Starting State
     The kart stands still on the centre line ``4 m`` behind the start line, facing along the
@@ -90,7 +93,8 @@ class KartEnv(gym.Env):
     * ``frame_skip``: game frames per ``step`` with the action held (one observation kept,
       rewards summed); default 1. Skipped frames are not drawn.
     * ``laps`` (3), ``landmarks_per_lap`` (the track's, 40), ``landmark_reward`` (1.0),
-      ``finish_reward`` (100.0), ``step_cost`` (0.005), ``stall_seconds`` (10.0),
+      ``finish_reward`` (100.0), ``step_cost`` (0.005), ``progress_reward`` (0.0, per metre),
+      ``stall_seconds`` (10.0),
       ``time_limit`` (300.0 s), ``start_jitter`` (False), ``hud`` (True).
     * ``render_mode``: ``"rgb_array"`` makes ``render()`` return RGB at ``render_size``
       (default ``(480, 640)``) whatever the observation is.
@@ -114,6 +118,7 @@ class KartEnv(gym.Env):
         landmark_reward: float = 1.0,
         finish_reward: float = 100.0,
         step_cost: float = 0.005,
+        progress_reward: float = 0.0,
         stall_seconds: float = 10.0,
         time_limit: float = 300.0,
         start_jitter: bool = False,
@@ -136,6 +141,7 @@ class KartEnv(gym.Env):
         self.landmark_reward = float(landmark_reward)
         self.finish_reward = float(finish_reward)
         self.step_cost = float(step_cost)
+        self.progress_reward = float(progress_reward)
         self.stall_frames = int(round(stall_seconds / DT))
         self.time_limit_frames = int(round(time_limit / DT))
         self.start_jitter = bool(start_jitter)
@@ -198,7 +204,9 @@ class KartEnv(gym.Env):
         terminated = truncated = False
         for _ in range(self.frame_skip):
             self._surface = step_kart(self.kart, a, self.track, self.params)
+            before = self._distance
             self._advance_progress()
+            reward += self.progress_reward * (self._distance - before)
             self._frames += 1
             self._since_landmark += 1
             reward -= self.step_cost
