@@ -120,3 +120,43 @@ def function_level_imports() -> list[str]:
 def test_function_level_imports_are_only_the_documented_lazy_ones():
     bad = function_level_imports()
     assert not bad, f"function-level imports without '{LAZY} <why>': {bad}"
+
+
+def test_a_new_env_kind_and_a_new_priority_rule_are_one_module_and_one_line_each(
+    monkeypatch, tmp_path
+):
+    """What docs/architecture.md promises, with throw-away ones: a builder module plus its line
+    in ENV_KINDS, a rule class plus its line in PRIORITIES, and `kartrl train` takes both."""
+    import numpy as np
+    from typer.testing import CliRunner
+
+    from kartrl.cli import app
+    from kartrl.envs.registry import ENV_KINDS, EnvKind
+    from kartrl.replay.priorities import PRIORITIES, PriorityRule
+    from kartrl.runs import RunStore
+
+    class LatestFirst(PriorityRule):
+        """Newer sequences are likelier: the priority is the start's write number."""
+
+        def refresh(self, store, slots, mask, new, current):
+            return 1.0 + store.step_id[slots[:, 0]].astype(np.float64)
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    monkeypatch.setitem(
+        ENV_KINDS,
+        "corridor",
+        EnvKind("corridor", "throwaway_kind:make_corridor", "a test corridor"),
+    )
+    monkeypatch.setitem(PRIORITIES, "latest", LatestFirst)
+    result = CliRunner().invoke(app, [
+        "train", "--env", "corridor", "--preset", "tiny", "--steps", "200",
+        "--set", "replay.priority=latest", "--run-dir", str(tmp_path / "run"),
+    ])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    store = RunStore.open(tmp_path / "run")
+    assert store.config.env.kind == "corridor" and store.config.replay.priority == "latest"
+    episodes = store.read_table("episodes")
+    assert len(episodes["step"]) > 3 and episodes["finished"].any()
+    assert len(store.read_table("updates")["loss"]) > 10
+    listing = CliRunner().invoke(app, ["runs", "list", str(tmp_path), "--json"])
+    assert '"track": "corridor"' in listing.output  # labelled by its env, not a track
