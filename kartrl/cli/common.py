@@ -14,6 +14,8 @@ from kartrl.errors import KartrlError
 
 __all__ = [
     "AsJson",
+    "Preset",
+    "Track",
     "Threads",
     "console",
     "err_console",
@@ -26,6 +28,15 @@ __all__ = [
 console = Console()
 err_console = Console(stderr=True)
 
+Track = Annotated[
+    str | None,
+    typer.Option(metavar="TRACK", show_default="farm",
+                 help="farm, raceway, mountain or a track .json file."),
+]  # fmt: skip
+Preset = Annotated[
+    str | None,
+    typer.Option(metavar="NAME", show_default="cpu", help="paper (GPU), cpu or tiny."),
+]
 AsJson = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON instead of a table.")]
 Threads = Annotated[
     int | None,

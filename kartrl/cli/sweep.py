@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from kartrl.cli.common import console, fail, parse_tracks, user_errors
+from kartrl.cli.common import Preset, Track, console, fail, parse_tracks, user_errors
 from kartrl.progress import Progress
 
 
@@ -31,18 +31,8 @@ def sweep(
             "logs in DIR/logs.",
         ),
     ],
-    track: Annotated[
-        str | None,
-        typer.Option(
-            metavar="TRACK",
-            show_default="farm",
-            help="farm, raceway, mountain or a track .json file.",
-        ),
-    ] = None,
-    preset: Annotated[
-        str | None,
-        typer.Option(metavar="NAME", show_default="cpu", help="paper (GPU), cpu or tiny."),
-    ] = None,
+    track: Track = None,
+    preset: Preset = None,
     grid: Annotated[
         list[str] | None,
         typer.Option(

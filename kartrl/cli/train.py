@@ -10,25 +10,15 @@ from typing import Annotated
 
 import typer
 
-from kartrl.cli.common import Threads, console, fail, parse_tracks, user_errors
+from kartrl.cli.common import Preset, Threads, Track, console, fail, parse_tracks, user_errors
 from kartrl.envs.registry import ENV_KINDS
 
 ENV_HELP = ", ".join(f"{k.usage} ({k.summary})" for k in ENV_KINDS.values())
 
 
 def train(
-    track: Annotated[
-        str | None,
-        typer.Option(
-            metavar="TRACK",
-            show_default="farm",
-            help="farm, raceway, mountain or a track .json file.",
-        ),
-    ] = None,
-    preset: Annotated[
-        str | None,
-        typer.Option(metavar="NAME", show_default="cpu", help="paper (GPU), cpu or tiny."),
-    ] = None,
+    track: Track = None,
+    preset: Preset = None,
     steps: Annotated[
         int | None,
         typer.Option(

@@ -33,8 +33,6 @@ set (``kartrl train --address``), an existing cluster is joined.
 from __future__ import annotations
 
 import os
-import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,16 +44,14 @@ from kartrl.config import Config
 from kartrl.envs.factory import EnvFactory, make_env_factory
 from kartrl.machine import use_threads
 from kartrl.model import build_model
-from kartrl.progress import Fanout, Progress, StopFlag, should_stop
-from kartrl.replay import SequenceReplay
+from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.runs import RunStore
 from kartrl.train.actor import Actor, make_vector_env
 from kartrl.train.chunks import ChunkRecorder, insert_chunk
-from kartrl.train.keeper import RunKeeper, TrainResult, discrete_actions, seed_everything
+from kartrl.train.keeper import TrainResult, discrete_actions
 from kartrl.train.learner import Learner
-from kartrl.train.limiter import ReplayRatio
-from kartrl.train.meter import Throughput, report_status
-from kartrl.train.schedules import Exploration, beta_schedule
+from kartrl.train.schedules import Exploration
+from kartrl.train.session import Session
 
 __all__ = ["ActorWorker", "actor_seed", "train_distributed"]
 
@@ -177,57 +173,30 @@ def train_distributed(
     (``env_factory`` makes the learner's evaluation env; the actors make theirs from the
     config)."""
     r, lr = cfg.run, cfg.learner
-    progress = progress or Progress()
-    report = Fanout(progress, run) if run is not None else progress
-    use_threads(r.torch_threads)
-    rng = seed_everything(r.seed)
     probe = env_factory()
     n_actions = discrete_actions(probe.action_space)
     probe.close()
-    learner = Learner(cfg, n_actions)
     streams = r.actors * r.num_envs
-    replay = SequenceReplay(cfg.replay, cfg.obs_shape, learner.policy.hidden, streams=streams)
-    ratio, beta_at = ReplayRatio(cfg), beta_schedule(cfg.replay, r.total_steps)
-    explore = Exploration(cfg.explore, streams)
-    keeper = RunKeeper(cfg, run, report, env_factory, n_actions)
-
-    def save(step: int, evaluate: bool = True) -> Path | None:
-        return keeper.save(step, learner, epsilon=float(np.mean(explore(step))), rng=rng,
-                           actor=None, replay_state=replay.state_dict(),
-                           evaluate=evaluate)  # fmt: skip
-
-    def update(step: int) -> None:
-        batch = replay.sample(lr.batch_size, rng, beta=beta_at(step))
-        info = learner.update(batch)
-        replay.update_priorities(batch, info.abs_td)
-        report.update({"step": step, "loss": info.loss, "mean_q": info.mean_q,
-                       "td_error": info.td_error, "grad_norm": info.grad_norm,
-                       "lr": info.lr})  # fmt: skip
+    session = Session(cfg, env_factory, n_actions, streams, progress, run)
+    learner, replay, report, ratio = session.learner, session.replay, session.report, session.ratio
 
     def catch_up(step: int) -> None:
         """The updates the frames in already paid for (a checkpoint holds the ratio)."""
         while replay.num_sequences and ratio.updates_due(replay.inserted, learner.updates):
-            update(step)
+            session.update(step)
 
-    point, notes = keeper.begin(learner, resume)
-    steps = 0
+    point = session.begin(resume)
+    steps = point.step if point else 0
     if point is not None and point.checkpoint is not None:
-        replay.load_state_dict(point.replay_state)
-        rng.bit_generator.state = point.checkpoint.rng["numpy"]
-        steps = point.step
         dropped = sum(replay.abandon(s) for s in range(streams))  # their actors start anew
-        notes.append(f"{dropped} frames of episodes in progress dropped; new episodes start")
-    report.start(r.total_steps)
-    for note in notes:
-        report.message(note)
+        report.message(f"{dropped} frames of episodes in progress dropped; new episodes start")
 
     owns_ray = _start_ray(cfg)
     actors = _Actors(cfg, epoch=steps)
     report.message(f"actor processes: {actors.pids()}")
     version, weights = 0, _publish(learner)
     slack = r.actors * r.num_envs * r.chunk_steps
-    stopped, started = False, time.monotonic()
-    meter = Throughput(steps, learner.updates)
+    stopped = False
     report.message(f"{r.actors} actors x {r.num_envs} envs on Ray; replay ratio {ratio.ratio:g}")
     try:
         while steps < r.total_steps:
@@ -239,7 +208,7 @@ def train_distributed(
                     actors.launch(k, weights, version, steps)
             due = ratio.updates_due(replay.inserted, learner.updates) if replay.num_sequences else 0
             if due:
-                update(steps)
+                session.update(steps)
                 if learner.updates % lr.weight_sync_every == 0:
                     version, weights = version + 1, _publish(learner)
             timeout = 0 if due else 1.0
@@ -251,9 +220,8 @@ def train_distributed(
                 try:
                     out = ray.get(ref)
                 except RayActorError:
-                    dropped = sum(
-                        replay.abandon(s) for s in range(k * r.num_envs, (k + 1) * r.num_envs)
-                    )
+                    own = range(k * r.num_envs, (k + 1) * r.num_envs)
+                    dropped = sum(replay.abandon(s) for s in own)
                     actors.restart(k)
                     report.message(f"actor {k} died: restarted, {dropped} frames of its "
                                    "episodes in progress dropped; actor processes: "
@@ -264,33 +232,19 @@ def train_distributed(
                 for row in out["rows"]:
                     learner.on_episode_end()
                     report.episode({**row, "step": steps})
-                if (
-                    r.checkpoint_every
-                    and steps // r.checkpoint_every > before // r.checkpoint_every
-                ):
+                if session.crossed(before, steps):
                     catch_up(steps)
-                    save(steps)
-            if meter.due():
-                epsilon = float(np.mean(explore(steps)))
-                report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg)
+                    session.save(steps, None)
+            session.status(steps)
             if should_stop(stop):
                 stopped = True
                 report.message(f"stop requested at step {steps}; saving")
                 break
         if not stopped:
             catch_up(steps)
-        epsilon = float(np.mean(explore(steps)))
-        report_status(report, meter, steps, learner, epsilon, replay, ratio, cfg, last=True)
-        if not keeper.saved_at(steps):
-            save(steps, evaluate=not stopped)
-        report.message(
-            f"{steps} steps, {learner.episodes} episodes, {learner.updates} updates "
-            f"in {time.monotonic() - started:.1f} s"
-        )
+        return session.end(steps, stopped, None)
     finally:
         actors.close()
         if owns_ray:
             ray.shutdown()
-        keeper.close()
-        report.finish()
-    return TrainResult(steps, learner.episodes, learner.updates, stopped, keeper.last, learner)
+        session.close()
