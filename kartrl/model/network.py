@@ -67,6 +67,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from kartrl.model.heads import HEADS
@@ -150,7 +151,10 @@ class ConvBlock(nn.Module):
         return y, switches, size
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.forward_with_switches(x)[0]
+        """The output alone: pooled without recording switches, which costs a third of the
+        learner's time on a CPU when recorded."""
+        y = self.relu(self.bn(self.conv(x)))
+        return y if self.pool is None else F.max_pool2d(y, 2)
 
 
 class DRQN(nn.Module):
@@ -198,7 +202,7 @@ class DRQN(nn.Module):
 
     def features(self, frames: torch.Tensor) -> torch.Tensor:
         """Flattened conv features of ``(N, H, W)`` frames: ``(N, feature_dim)``."""
-        x = frames.float() / 255.0 if frames.dtype == torch.uint8 else frames.float()
+        x = frames.to(torch.float32).div_(255.0) if frames.dtype == torch.uint8 else frames.float()
         x = x.unsqueeze(1)
         for block in self.conv_blocks:
             x = block(x)

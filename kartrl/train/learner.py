@@ -213,11 +213,14 @@ class Learner:
         self._maybe_sync("episodes")
 
     def q_values(self, batch: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(Q, Q')`` over the batch's sequences, both ``(N, L, A)``."""
+        """``(Q, Q')`` over the batch's sequences, both ``(N, L, A)``; the frames are scaled
+        to [0, 1] once for both networks."""
         state = batch.initial_state
-        q, _ = self.online(batch.obs, state, burn_in=batch.burn_in)
+        obs = batch.obs.to(torch.float32).div_(255.0) if batch.obs.dtype == torch.uint8 \
+            else batch.obs  # fmt: skip
+        q, _ = self.online(obs, state, burn_in=batch.burn_in)
         with torch.no_grad():
-            q_next, _ = self.target(batch.obs, state)
+            q_next, _ = self.target(obs, state)
         return q, q_next
 
     def update(self, batch: SequenceBatch) -> UpdateResult:
