@@ -64,10 +64,11 @@ def rewrite_h5(path: str | Path, edit: Callable[[h5py.File], None]) -> None:
     with _writing(path), open(path.with_name(path.name + ".lock"), "a") as lock:
         if fcntl is not None:
             fcntl.flock(lock, fcntl.LOCK_EX)
-        shutil.copyfile(path, tmp)
-        with _moved_into_place(tmp, path), h5py.File(tmp, "a") as f:
-            edit(f)
-            _sync(f)
+        with _moved_into_place(tmp, path):  # a copy cut off (a full disk) is removed too
+            shutil.copyfile(path, tmp)
+            with h5py.File(tmp, "a") as f:
+                edit(f)
+                _sync(f)
 
 
 @contextmanager
