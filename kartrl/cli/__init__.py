@@ -12,9 +12,10 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
+from typer.core import TyperCommand
 
 from kartrl import __version__
-from kartrl.cli.common import console
+from kartrl.cli.common import Command, Group, console
 from kartrl.cli.race import eval_command, race
 from kartrl.cli.runs import runs_app
 from kartrl.cli.train import train
@@ -24,6 +25,7 @@ __all__ = ["app", "main"]
 
 app = typer.Typer(
     name="kartrl",
+    cls=Group,
     help="Deep recurrent Q-learning for kart racing from raw pixels.",
     no_args_is_help=True,
     add_completion=False,
@@ -49,11 +51,14 @@ def main_options(
     """Train and race a deep recurrent Q-network that drives a kart from the screen alone."""
 
 
-app.command()(train)
-app.command()(race)
-app.command("eval")(eval_command)
-app.command()(visualize)
-app.add_typer(runs_app, name="runs")
+app.command(cls=Command)(train)
+app.command(cls=Command)(race)
+app.command("eval", cls=Command)(eval_command)
+app.command(cls=Command)(visualize)
+for _info in runs_app.registered_commands:  # kartrl/cli/runs.py declares them with typer's
+    if _info.cls in (None, TyperCommand):
+        _info.cls = Command
+app.add_typer(runs_app, name="runs", cls=Group)
 
 
 def main() -> None:  # pragma: no cover - console entry point

@@ -8,12 +8,15 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from typer.core import TyperCommand, TyperGroup
 
 from kartrl.envs import TRACKS
 from kartrl.errors import KartrlError
 
 __all__ = [
     "AsJson",
+    "Command",
+    "Group",
     "Threads",
     "console",
     "err_console",
@@ -57,6 +60,47 @@ def user_errors() -> Iterator[None]:
 
 def _escape(text: str) -> str:
     return text.replace("[", r"\[")
+
+
+_USAGE_ERROR = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+"""click's ``UsageError`` (typer may vendor its own click): what a bad option raises."""
+
+
+def _quiet_help(option):
+    """``--help`` takes no value: show no ``<bool>`` type beside it."""
+    if option is not None:
+        option.metavar = ""
+    return option
+
+
+class Command(TyperCommand):
+    """A kartrl command: a bad option or value is one error line and exit code 2, like every
+    other bad input, and ``--help`` shows no type."""
+
+    def get_help_option(self, ctx):
+        return _quiet_help(super().get_help_option(ctx))
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except _USAGE_ERROR as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":  # pragma: no cover - none use it
+                raise
+            where = exc.ctx.command_path if exc.ctx is not None else info_name
+            raise fail(f"{_escape(exc.format_message())} (see {where} --help)") from None
+
+
+class Group(TyperGroup):
+    """A kartrl command group: ``--help`` shows no type, an unknown command is one line."""
+
+    def get_help_option(self, ctx):
+        return _quiet_help(super().get_help_option(ctx))
+
+    def resolve_command(self, ctx, args):
+        try:
+            return super().resolve_command(ctx, args)
+        except _USAGE_ERROR as exc:
+            raise fail(f"{_escape(exc.format_message())} (see {ctx.command_path} --help)") from None
 
 
 def parse_tracks(track: str) -> list[str]:
