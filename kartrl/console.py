@@ -26,6 +26,9 @@ def _eta(seconds: float | None) -> str:
 class LivePanel(Progress):
     """Steps, episodes, ε, reward, landmarks, laps, loss, speed and ETA, redrawn in place.
 
+    On a console that is not a terminal (``kartrl train ... | tee log``) nothing can be redrawn:
+    each message is printed as a line when it comes, and the panel once, whole, at the end.
+
     Args:
         console: where to draw.
         title: shown on the panel's border (track, preset, run folder).
@@ -54,6 +57,8 @@ class LivePanel(Progress):
     def start(self, total_steps: int) -> None:
         self.total = total_steps
         self.started = time.monotonic()
+        if not self.console.is_terminal:
+            return
         self.live = Live(
             self._render(), console=self.console, refresh_per_second=2, transient=False
         )
@@ -87,12 +92,17 @@ class LivePanel(Progress):
         self.notes.append(text)
         if self.live is not None:
             self.live.update(self._render())
+        elif not self.console.is_terminal:
+            self.console.print(text, highlight=False, markup=False, soft_wrap=True)
 
     def finish(self) -> None:
         if self.live is not None:
             self.live.update(self._render())
             self.live.stop()
             self.live = None
+        elif not self.console.is_terminal:
+            self.notes.clear()  # printed as they came
+            self.console.print(self._render())
 
     # --- drawing -------------------------------------------------------------------------
     def _render(self) -> Panel:
