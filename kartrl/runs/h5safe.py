@@ -28,6 +28,7 @@ from kartrl.runs.errors import RunError
 __all__ = [
     "H5_ERRORS",
     "declared_shape",
+    "file_kind",
     "members",
     "open_kartrl_file",
     "read_array",
@@ -137,3 +138,15 @@ def open_kartrl_file(
         raise
     except H5_ERRORS as exc:
         raise RunError(f"cannot read {what} {path}: {first_line(exc)}") from None
+
+
+def file_kind(path: str | Path) -> str | None:
+    """The ``kind`` attribute of the HDF5 file ``path`` (``None`` when it has none), to tell
+    which reader to use; :class:`RunError` when the file cannot be opened."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            kind = f.attrs.get("kind")
+    except H5_ERRORS as exc:
+        raise RunError(f"cannot read {path}: {first_line(exc)}") from None
+    return None if kind is None else str(kind)

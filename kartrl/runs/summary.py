@@ -1,6 +1,9 @@
 """What is in a run folder, at a glance: for ``kartrl runs`` and scripts.
 
 Reads only: safe on a run that is training (``run.h5`` is replaced atomically by the writer).
+Both kinds of run are summarised: a DRQN run (``kind = "kartrl.run"``) and a supervised run
+(``kartrl train --algo supervised``, ``kind = "kartrl.supervised_run"``), told apart by their
+``run.h5``'s ``kind``.
 """
 
 from __future__ import annotations
@@ -13,9 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from kartrl.baselines.supervised.config import SupervisedConfig
+from kartrl.baselines.supervised.files import MODEL_KIND as SUPERVISED_MODEL_KIND
+from kartrl.baselines.supervised.files import RUN_KIND as SUPERVISED_RUN_KIND
+from kartrl.baselines.supervised.files import SCHEMA_VERSION as SUPERVISED_SCHEMA
 from kartrl.envs.registry import env_label
 from kartrl.runs.checkpoint import load_checkpoint, resolve_checkpoint
 from kartrl.runs.errors import RunError
+from kartrl.runs.h5safe import file_kind, members, open_kartrl_file, read_array
 from kartrl.runs.store import RunStore
 
 
@@ -62,8 +70,16 @@ def race_checkpoint(run: str | Path) -> Path:
     return latest
 
 
+def _number(x) -> float | None:
+    return None if x is None or math.isnan(float(x)) else round(float(x), 4)
+
+
 def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
-    """Steps, episodes, rewards, finish rate and checkpoints of one run folder."""
+    """Steps, episodes, rewards, finish rate and checkpoints of one run folder (a supervised
+    run: see :func:`summarize_supervised_run`)."""
+    run_file = Path(path) / RunStore.FILE
+    if run_file.is_file() and file_kind(run_file) == SUPERVISED_RUN_KIND:
+        return summarize_supervised_run(path)
     store = RunStore.open(path)
     cfg = store.config
     episodes = store.read_table("episodes")
@@ -75,9 +91,7 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
     rewards = episodes["reward"]
     finished = episodes["finished"].astype(bool)
     first = int(np.argmax(finished)) + 1 if finished.any() else None
-
-    def number(x) -> float | None:
-        return None if x is None or math.isnan(float(x)) else round(float(x), 4)
+    number = _number
 
     return {
         "run": str(path),
@@ -105,6 +119,72 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "latest_checkpoint": latest.name if latest else None,
         "best_checkpoint": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
+        "config": cfg.to_dict(),
+    }
+
+
+def summarize_supervised_run(path: str | Path) -> dict[str, Any]:
+    """A supervised run in the same keys as a DRQN run, where a round is its step.
+
+    ``steps`` and ``total_steps`` are the rounds done and planned (``dagger.rounds + 1``);
+    ``episodes`` the collection episodes of the rounds done (the expert's, then
+    ``dagger.episodes`` per DAgger round); ``finish_rate_recent`` and ``best_race_time`` come
+    from the races that score each round; ``latest_checkpoint`` is the kept model
+    (``model.h5``) and ``kept_round`` the round it is. Every dataset is checked before it is
+    read (:mod:`kartrl.runs.h5safe`).
+    """
+    root = Path(path)
+    run_file = root / RunStore.FILE
+    versions = (1, SUPERVISED_SCHEMA)
+    with open_kartrl_file(run_file, SUPERVISED_RUN_KIND, versions, "supervised run") as f:
+        version = int(f.attrs["schema_version"])
+        try:
+            cfg = SupervisedConfig.from_dict(json.loads(f.attrs["config"]))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise RunError(f"{run_file}: unreadable config: {exc}") from None
+        rounds = {}
+        if "rounds" in f:
+            rounds = {n: read_array(ds, run_file) for n, ds in members(f["rounds"], run_file)}
+    done = len(rounds.get("round", ()))
+    finished = rounds.get("race_finished", np.zeros(0, np.int64))
+    dnf = rounds.get("race_dnf", np.zeros(0, np.int64))
+    times = rounds.get("race_mean_time", np.zeros(0))
+    raced = finished >= 0
+    model = root / "model.h5"
+    kept = None
+    if model.is_file():
+        with open_kartrl_file(model, SUPERVISED_MODEL_KIND, versions, "supervised model") as f:
+            kept = int(f.attrs.get("round", -1))
+    rate = None
+    if kept is not None and kept in list(rounds.get("round", [])):
+        i = list(rounds["round"]).index(kept)
+        if raced[i] and finished[i] + dnf[i] > 0:
+            rate = _number(finished[i] / (finished[i] + dnf[i]))
+    timed = times[raced & np.isfinite(times)] if len(times) else times
+    episodes = cfg.data.expert_episodes + max(done - 1, 0) * cfg.dagger.episodes if done else 0
+    return {
+        "run": str(path),
+        "kind": "supervised",
+        "track": cfg.env.track,
+        "preset": cfg.preset,
+        "schema_version": version,
+        "total_steps": cfg.dagger.rounds + 1,
+        "steps": done,
+        "rounds": done,
+        "episodes": int(episodes),
+        "samples": int(rounds["samples"][-1]) if done else 0,
+        "updates": None,
+        "best_reward": None,
+        "mean_reward_recent": None,
+        "finish_rate_recent": rate,
+        "finished": int(finished[raced].sum()),
+        "first_finish_episode": None,
+        "best_race_time": _number(timed.min()) if len(timed) else None,
+        "checkpoints": sorted(p.name for p in (root / "checkpoints").glob("round_*.h5")),
+        "latest_checkpoint": model.name if kept is not None else None,
+        "best_checkpoint": model.name if kept is not None else None,
+        "kept_round": kept,
+        "replay_snapshot": None,
         "config": cfg.to_dict(),
     }
 
