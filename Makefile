@@ -34,6 +34,9 @@ demo: install
 	$(BIN)/kartrl race --agent expert --track all --episodes 3
 	rm -rf $(DEMO_RUN)
 	$(BIN)/kartrl train --track farm --preset cpu --steps 4000 --run-dir $(DEMO_RUN)
+	@echo "The demo trained 4,000 steps to show the loop, not to learn: the race below ends in a"
+	@echo "DNF. A farm DRQN first finishes races after about 200,000 steps (docs/training.md);"
+	@echo "the shipped one finishes: kartrl race --checkpoint models/drqn-farm.h5 --track farm"
 	$(BIN)/kartrl race --agent drqn --checkpoint $(DEMO_RUN) --track farm --episodes 1
 
 bench: install

@@ -15,6 +15,9 @@ from kartrl.cli.common import AsJson, Threads, console, fmt_time, parse_tracks, 
 from kartrl.errors import KartrlError
 
 RACE_AGENTS = ("drqn", "expert", "supervised", "straight", "random")
+YOUNG = 100_000
+"""A DRQN checkpoint with fewer env steps than this has not had the time to learn: the cpu
+preset's runs first finished a race after 128k to 213k steps (docs/training.md)."""
 TABLE1_AGENTS = {"drqn": "DRQN (kartrl)", "supervised": "Supervised", "expert": "Expert"}
 
 
@@ -69,7 +72,7 @@ def race(
 
         use_threads(1 if threads is None else threads)
         agents = list(TABLE1_AGENTS) if compare else [agent]
-        summaries, missing = [], {}
+        summaries, missing, young = [], {}, {}
         for i, name in enumerate(tracks):
             for who in agents:
                 source = checkpoint
@@ -90,6 +93,9 @@ def race(
                     first = i == 0 and who == agents[0]
                     summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
                                                video=video if first else None))  # fmt: skip
+                ckpt = getattr(driver, "checkpoint", None)
+                if ckpt is not None and ckpt.step < YOUNG and summaries[-1].dnf:
+                    young[ckpt.path] = ckpt.step
     if as_json:
         rows = [s.to_dict() for s in summaries]
         rows += [{"track": t, "agent": a, "error": e} for (t, a), e in missing.items()]
@@ -101,6 +107,12 @@ def race(
             console.print(f"[dim]{t} · {a}: {e}[/]", highlight=False)
     else:
         console.print(race_table(summaries, episodes))
+    for path, step in young.items():
+        console.print(
+            f"note: {path} has trained {step:,} env steps, too few to drive yet: the cpu "
+            "preset's DRQNs first finished a race after 128k to 213k steps (docs/training.md)",
+            highlight=False,
+        )
     if video:
         console.print(f"video of the first race: {video}")
 
