@@ -131,8 +131,9 @@ def main() -> None:
     parser.add_argument("--final", action="store_true", help="evaluate the last checkpoint")
     args = parser.parse_args()
 
+    from kartrl.machine import threads_used
     from kartrl.runs import RunStore, load_checkpoint
-    from kartrl.train import RecurrentPolicy, load_policy, train
+    from kartrl.train import RecurrentPolicy, train
 
     overrides = [
         "env.kind=carracing",
@@ -144,7 +145,7 @@ def main() -> None:
     cfg = build_config(args.preset, overrides)
     result: dict[str, Any] = {"preset": args.preset, "env": "carracing"}
     if args.checkpoint:
-        policy = load_policy(args.checkpoint)
+        policy = RecurrentPolicy(load_checkpoint(args.checkpoint).model)
         result["checkpoint"] = args.checkpoint
     else:
         deadline = time.monotonic() + 60 * args.minutes if args.minutes else None
@@ -182,6 +183,7 @@ def main() -> None:
         result.update(evaluate(policy, env, args.episodes, args.eval_seed))
     finally:
         env.close()
+    result["threads"] = threads_used()
     print(json.dumps(result, indent=2))
     if args.json_path:
         with open(args.json_path, "w") as f:

@@ -19,6 +19,7 @@ import cv2  # noqa: E402
 import gymnasium as gym  # noqa: E402
 
 import kartrl  # noqa: E402, F401  (registers kartrl/Kart-v0)
+from kartrl.machine import describe_threads  # noqa: E402
 
 
 def frames_per_second(env: gym.Env, steps: int, seed: int = 0) -> float:
@@ -59,6 +60,7 @@ def main() -> None:
         car.close()
 
     print(f"track: {args.track}, steps per measurement: {args.steps}, one core")
+    print(f"{describe_threads()}, OpenCV {cv2.getNumThreads()}")
     for label, fps in rows:
         print(f"{label:34s} {fps:9.0f} frames/s")
     if car is not None:

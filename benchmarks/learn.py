@@ -19,6 +19,7 @@ from kartrl.config import build_config
 from kartrl.envs.factory import make_env_factory
 from kartrl.evaluate.agents import DRQNAgent
 from kartrl.evaluate.protocol import race
+from kartrl.machine import threads_used
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
 from kartrl.train import train
@@ -81,6 +82,7 @@ def main() -> None:
         "first_finished_race": progress.first,
         "races": args.races,
         **results,
+        "threads": threads_used(),
     }
     print(json.dumps(report, indent=2))
 

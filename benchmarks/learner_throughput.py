@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from kartrl.config import build_config
+from kartrl.machine import describe_threads
 from kartrl.replay import SequenceReplay
 from kartrl.train.learner import Learner
 
@@ -74,6 +75,7 @@ def main() -> None:
         device = "cuda" if torch.cuda.is_available() else "cpu"
     name = torch.cuda.get_device_name() if device == "cuda" else f"cpu x{torch.get_num_threads()}"
     print(f"learner throughput on {name} (torch {torch.__version__})")
+    print(describe_threads())
     header = f"{'preset':<7} {'input':>8} {'params':>9} {'batch':>9} {'updates/s':>10} "
     print(header + f"{'frames/s':>10} {'sample ms':>10} {'update ms':>10}")
     for preset in args.presets:

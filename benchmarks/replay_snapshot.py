@@ -18,6 +18,7 @@ import numpy as np
 from kartrl.baselines import ExpertDriver
 from kartrl.config import build_config
 from kartrl.envs.kart import make_env
+from kartrl.machine import describe_threads
 from kartrl.replay import SequenceReplay
 from kartrl.runs.snapshot import load_snapshot, save_snapshot
 
@@ -65,6 +66,7 @@ def main() -> None:
     print(f"preset {args.preset}: {cfg.replay.capacity} frames of {h}x{w} grey")
     print(f"raw arrays {raw / 2**20:.1f} MiB -> snapshot {size / 2**20:.1f} MiB "
           f"({size / raw:.0%}), write {write:.2f} s, read {read:.2f} s")  # fmt: skip
+    print(describe_threads())
 
 
 if __name__ == "__main__":

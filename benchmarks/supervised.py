@@ -8,11 +8,14 @@ What it does:
    race protocol's starts, which training never used);
 3. copies the model to ``models/supervised-<track>.h5`` and writes
    ``models/supervised-<track>.log.json``: the command, config, every round's row, the kept
-   round, training and racing wall times and the 10 races.
+   round, training and racing wall times, the threads used and the 10 races.
+
+``models/`` holds the shipped models: when those two files exist the script stops before it
+trains, unless ``--force`` is given (or ``--models`` names another folder).
 
 Usage (the models in ``models/`` were made exactly so, one at a time)::
 
-    nice -n 10 python benchmarks/supervised.py --track farm
+    nice -n 10 python benchmarks/supervised.py --track farm --force
     python benchmarks/supervised.py --track mountain --out runs/sup-mountain dagger.rounds=6
 """
 
@@ -37,6 +40,7 @@ from kartrl.baselines.supervised.config import build_supervised_config
 from kartrl.baselines.supervised.dagger import train_supervised
 from kartrl.evaluate.agents import SupervisedAgent
 from kartrl.evaluate.protocol import race
+from kartrl.machine import describe_threads, threads_used
 from kartrl.progress import Progress
 
 
@@ -63,11 +67,18 @@ def main() -> None:
     parser.add_argument("--track", required=True, help="farm, raceway or mountain")
     parser.add_argument("--preset", default="cpu", help="supervised preset (cpu, tiny)")
     parser.add_argument("--out", default=None, help="run folder (default runs/supervised-TRACK)")
-    parser.add_argument("--models", default="models", help="export folder")
+    parser.add_argument("--models", default="models", help="export folder (the shipped models)")
+    parser.add_argument("--force", action="store_true", help="overwrite the exported files")
     parser.add_argument("--episodes", type=int, default=10, help="races of the final model")
     parser.add_argument("overrides", nargs="*", help="section.field=value")
     args = parser.parse_args()
 
+    models = Path(args.models)
+    target = models / f"supervised-{args.track}.h5"
+    log_path = models / f"supervised-{args.track}.log.json"
+    taken = [str(p) for p in (target, log_path) if p.exists()]
+    if taken and not args.force:
+        sys.exit(f"{', '.join(taken)} exist: pass --force to overwrite them, or --models DIR")
     cfg = build_supervised_config(args.preset, [f"env.track={args.track}", *args.overrides])
     run_dir = Path(args.out or f"runs/supervised-{args.track}")
     t0 = time.monotonic()
@@ -76,6 +87,7 @@ def main() -> None:
     if result.model_path is None:
         sys.exit("no round completed: nothing to race")
     print(f"trained in {train_s:.0f} s; kept round {result.selected_round}", flush=True)
+    print(describe_threads(), flush=True)
 
     t1 = time.monotonic()
     summary = race(SupervisedAgent(result.model_path), args.track, episodes=args.episodes)
@@ -87,9 +99,7 @@ def main() -> None:
         flush=True,
     )
 
-    models = Path(args.models)
     models.mkdir(parents=True, exist_ok=True)
-    target = models / f"supervised-{args.track}.h5"
     tmp = target.with_name(target.name + ".tmp")
     shutil.copyfile(result.model_path, tmp)
     os.replace(tmp, target)
@@ -101,6 +111,7 @@ def main() -> None:
         "python": platform.python_version(),
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
+        "threads": threads_used(),
         "config": cfg.to_dict(),
         "track_file_sha256": _track_hash(args.track),
         "run_dir": str(run_dir),
@@ -111,7 +122,6 @@ def main() -> None:
         "race": {**summary.to_dict(), "episodes": args.episodes, "seeds": "0..9"},
         "race_wall_s": round(race_s, 1),
     }
-    log_path = models / f"supervised-{args.track}.log.json"
     log_path.write_text(json.dumps(log, indent=2, allow_nan=False, default=str) + "\n")
     print(f"wrote {target} and {log_path}")
 

@@ -10,9 +10,11 @@ training loop use one thread unless told otherwise (``--threads``, ``run.torch_t
 
 from __future__ import annotations
 
+import os
+
 import torch
 
-__all__ = ["resolve_device", "use_threads"]
+__all__ = ["describe_threads", "resolve_device", "threads_used", "use_threads"]
 
 
 def resolve_device(name: str) -> torch.device:
@@ -32,3 +34,23 @@ def use_threads(threads: int) -> None:
         raise ValueError(f"threads must be 0 (torch's default) or more, got {threads}")
     if threads > 0:
         torch.set_num_threads(threads)
+
+
+def threads_used() -> dict[str, int | str | None]:
+    """The threads this process computes with, for a benchmark to print beside its figures:
+    torch's intra-op and inter-op threads, ``OMP_NUM_THREADS`` (``None`` when unset) and the
+    machine's cores."""
+    return {
+        "torch_threads": torch.get_num_threads(),
+        "torch_interop_threads": torch.get_num_interop_threads(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "cores": os.cpu_count(),
+    }
+
+
+def describe_threads() -> str:
+    """:func:`threads_used` in one line."""
+    t = threads_used()
+    omp = t["omp_num_threads"] or "unset"
+    return (f"threads: torch {t['torch_threads']} (inter-op {t['torch_interop_threads']}), "
+            f"OMP_NUM_THREADS {omp}, {t['cores']} cores")  # fmt: skip
