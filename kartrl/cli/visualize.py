@@ -30,9 +30,15 @@ def visualize(
     frames: Annotated[
         int, typer.Option(metavar="N", help="Frames to analyse, spread over the drive.")
     ] = 6,
-    top: Annotated[
-        int, typer.Option(metavar="N", help="Strongest channels deconvolved per frame.")
-    ] = 4,
+    top: Annotated[int, typer.Option(metavar="N", help="Channels deconvolved per frame.")] = 4,
+    distinct: Annotated[
+        float,
+        typer.Option(
+            metavar="R",
+            help="Pass over a channel whose picture correlates above R (0 < R <= 1) with one "
+            "already shown (1: the N strongest channels, alike or not).",
+        ),
+    ] = 0.75,  # kartrl.visualize.channels.DISTINCT (not imported: CLI start-up)
     out: Annotated[
         str, typer.Option(metavar="DIR", help="Output folder (PNGs and index.html).")
     ] = ("visualize-out"),
@@ -86,6 +92,7 @@ def visualize(
                 driver=driver,
                 steps=steps,
                 seed=seed,
+                distinct=distinct,
             )
     for note in result.notes:
         console.print(f"  {note}", highlight=False)

@@ -1,6 +1,7 @@
 """Pictures of a trained DRQN and its training (``kartrl visualize``).
 
 * :mod:`~kartrl.visualize.deconv` — Zeiler-Fergus deconvolution on the model's conv layers;
+* :mod:`~kartrl.visualize.channels` — which channels to show: the strongest that differ;
 * :mod:`~kartrl.visualize.frames` — the checkpoint and the frames a drive yields;
 * :mod:`~kartrl.visualize.sheet` — feature maps, deconvolutions and overlays per frame, and a
   contact sheet;
@@ -13,6 +14,7 @@
 How to read the pictures: ``docs/visualize.md``.
 """
 
+from kartrl.visualize.channels import DISTINCT, distinct_reconstructions
 from kartrl.visualize.deconv import (
     LAYERS,
     Trace,
@@ -25,10 +27,12 @@ from kartrl.visualize.deconv import (
 from kartrl.visualize.report import VisualizeResult, make_report, parse_layers
 
 __all__ = [
+    "DISTINCT",
     "LAYERS",
     "Trace",
     "VisualizeResult",
     "activation_signal",
+    "distinct_reconstructions",
     "make_report",
     "parse_layers",
     "project",

@@ -23,6 +23,7 @@ from pathlib import Path
 from kartrl.envs import TRACKS
 from kartrl.errors import KartrlError
 from kartrl.runs import load_checkpoint
+from kartrl.visualize.channels import DISTINCT
 from kartrl.visualize.curves import plot_curves, read_run
 from kartrl.visualize.deconv import BN_MODES, LAYERS, layer_index
 from kartrl.visualize.frames import DRIVERS, drive, find_checkpoint, spread, with_track
@@ -84,6 +85,7 @@ def make_report(
     steps: int = 300,
     seed: int = 0,
     bn: str = "skip",
+    distinct: float = DISTINCT,
 ) -> VisualizeResult:
     """Make the pictures (see the module docstring) and return what was written.
 
@@ -93,7 +95,7 @@ def make_report(
         layers: ``conv1`` .. ``conv4``, a comma list, or ``all``.
         track: track to drive for frames and streams (``None``: the model's own).
         frames: frames picked, spread over the drive.
-        top: strongest channels projected per frame.
+        top: channels projected per frame: the strongest that differ (see ``distinct``).
         out: output folder (created).
         runs: run folders for the training curves (overlaid).
         streams: also plot A, V and Q over one greedy race.
@@ -101,6 +103,9 @@ def make_report(
         steps: agent steps driven to pick the frames from.
         seed: race seed.
         bn: batch norm in the projection, ``skip`` or ``scale`` (:mod:`kartrl.visualize.deconv`).
+        distinct: a channel whose picture correlates above this with one already shown is
+            passed over for the next strongest (``1``: the ``top`` strongest channels;
+            :mod:`kartrl.visualize.channels`).
 
     Raises:
         KartrlError, ValueError: bad input, before anything is written.
@@ -109,6 +114,8 @@ def make_report(
     # --- check everything cheap before the slow parts ----------------------------------
     layer_names = parse_layers(layers)
     _check_counts(frames=frames, top=top, steps=steps)
+    if not 0 < distinct <= 1:
+        raise ValueError(f"distinct must be above 0 and at most 1, got {distinct}")
     if driver not in DRIVERS:
         raise ValueError(f"unknown driver {driver!r}: choose one of {', '.join(DRIVERS)}")
     if bn not in BN_MODES:
@@ -135,7 +142,7 @@ def make_report(
 
     if ckpt is not None and deconv:
         sections += _deconvolution(
-            ckpt, layer_names, track, frames, top, out, driver, steps, seed, bn, result
+            ckpt, layer_names, track, frames, top, out, driver, steps, seed, (bn, distinct), result
         )
     if ckpt is not None and streams:
         sections.append(_streams(ckpt, track, seed, out, result))
@@ -159,7 +166,8 @@ def make_report(
     return result
 
 
-def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, seed, bn, result):
+def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, seed, how, result):
+    bn, distinct = how
 
     cfg = with_track(ckpt.config, track)
     drove = drive(ckpt.model, cfg, steps=steps, driver=driver, seed=seed)
@@ -167,18 +175,23 @@ def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, 
     title = f"{ckpt.path.name} (step {ckpt.step:,}) on {cfg.env.track}, driven by {driver}"
     sections = []
     for layer in layer_names:
-        analysis = analyse_layer(ckpt.model, drove.frames[picks], picks, layer, top, bn)
+        analysis = analyse_layer(ckpt.model, drove.frames[picks], picks, layer, top, bn, distinct)
         sheet = contact_sheet(analysis, out / f"{layer}_sheet.png", f"{layer} · {title}")
         pictures = layer_pictures(analysis, out, f"{layer} · {title}")
         result.files += [sheet, *(p.path for p in pictures)]
         c, h, w = analysis.maps.shape[1:]
+        k = analysis.recons.shape[1]
+        which = (f"the {k} strongest channels" if distinct >= 1 else
+                 f"{k} channels: the strongest, passing over one whose picture correlates above "
+                 f"{distinct:g} with one already shown")  # fmt: skip
         sections.append(_section(
             f"{layer}: feature maps and deconvolution",
             f"{layer} has {c} channels of {h}x{w}. Each row of the sheet: the frame the "
-            f"network saw, an overlay of where the top {analysis.recons.shape[1]} channels "
-            "look, and each channel's strongest activation projected back to pixels "
-            "(red: brighter there raises it, blue: darker there raises it). Below, one "
-            "picture per frame adds the layer's feature maps, the paper's direct view.",
+            f"network saw, an overlay of where the {k} channels shown look, and the strongest "
+            f"activation of {which}, projected back to pixels (red: brighter there raises it, "
+            "blue: darker there raises it; the title gives each channel's rank by peak on the "
+            "frame). Below, one picture per frame adds the layer's feature maps, the paper's "
+            "direct view.",
             [sheet.name, *(p.path.name for p in pictures)],
         ))  # fmt: skip
     result.notes.append(

@@ -6,10 +6,11 @@ For each frame, :func:`layer_pictures` draws one PNG with
 * the layer's **feature maps**: every channel's output map tiled into one mosaic, all on one
   scale (black 0, white the frame's strongest activation in the layer), so a bright tile is a
   channel that fires (the paper's Figure 5, left);
-* the **deconvolutions** of the K strongest channels (ranked by their peak activation): each
-  channel's strongest activation projected back to pixels (:mod:`kartrl.visualize.deconv`),
-  red where more light would raise the activation, blue where less would, white for no effect
-  (the paper's Figure 5, right);
+* the **deconvolutions** of K channels that show different things: the strongest channels (by
+  their peak activation), passing over one whose picture repeats one already shown
+  (:mod:`kartrl.visualize.channels`); each channel's strongest activation projected back to
+  pixels (:mod:`kartrl.visualize.deconv`), red where more light would raise the activation,
+  blue where less would, white for no effect (the paper's Figure 5, right);
 * an **overlay**: the summed magnitude of those K reconstructions as a heat map on the frame.
 
 :func:`contact_sheet` puts all frames on one page, a row each: input, overlay, reconstructions.
@@ -21,10 +22,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 from matplotlib import colormaps
 from matplotlib.figure import Figure
 
-from kartrl.visualize.deconv import record, top_reconstructions
+from kartrl.visualize.channels import DISTINCT, distinct_reconstructions, picture_correlations
+from kartrl.visualize.deconv import record
 
 __all__ = [
     "FramePicture",
@@ -86,6 +89,23 @@ def heat_overlay(frame: np.ndarray, heat: np.ndarray, strength: float = 0.75) ->
     return (1 - alpha) * grey[..., None] + alpha * colour
 
 
+def _rank(rank: int) -> str:
+    """``1st``, ``2nd``, ``3rd``, ``4th`` ... strongest on the frame."""
+    n = int(rank) + 1
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
+def _shown(a: LayerAnalysis) -> str:
+    """What the K pictures of a row are."""
+    k = a.recons.shape[1]
+    if a.distinct >= 1:
+        return f"deconvolution of the {k} strongest channels (1st = highest peak on the frame)"
+    return (f"deconvolution of {k} channels that differ: the strongest, passing over one "
+            f"whose picture correlates above {a.distinct:g} with one shown (1st = highest "
+            "peak)")  # fmt: skip
+
+
 def _signed(image: np.ndarray) -> tuple[np.ndarray, float]:
     """The image and the symmetric colour limit for a diverging map."""
     limit = float(np.abs(image).max())
@@ -101,9 +121,11 @@ class LayerAnalysis:
         frames: ``(N, H, W)`` uint8 input frames.
         steps: the drive step of each frame.
         maps: ``(N, C, h, w)`` block outputs.
-        channels: ``(N, K)`` strongest channels, strongest first.
+        channels: ``(N, K)`` the channels shown, strongest first.
         values: ``(N, K)`` their peak activations.
         recons: ``(N, K, H, W)`` their deconvolutions.
+        ranks: ``(N, K)`` each channel's rank by peak activation in its frame (0: strongest).
+        distinct: the correlation above which a channel was passed over (1: none was).
     """
 
     layer: str
@@ -113,15 +135,31 @@ class LayerAnalysis:
     channels: np.ndarray
     values: np.ndarray
     recons: np.ndarray
+    ranks: np.ndarray
+    distinct: float = DISTINCT
+
+    def correlations(self) -> np.ndarray:
+        """Pearson's r between the K pictures of each frame, ``(N, K, K)``."""
+        return picture_correlations(torch.from_numpy(self.recons)).numpy()
 
 
 def analyse_layer(
-    model, frames: np.ndarray, steps: np.ndarray, layer: str, top: int, bn: str = "skip"
+    model,
+    frames: np.ndarray,
+    steps: np.ndarray,
+    layer: str,
+    top: int,
+    bn: str = "skip",
+    distinct: float = DISTINCT,
 ) -> LayerAnalysis:
-    """Feature maps of ``layer`` and deconvolutions of each frame's ``top`` strongest channels."""
+    """Feature maps of ``layer`` and deconvolutions of ``top`` channels per frame: the strongest
+    that differ, a channel passed over when its picture correlates above ``distinct`` with one
+    shown already (``1``: the ``top`` strongest)."""
 
     trace = record(model, frames, upto=layer)
-    channels, values, recons = top_reconstructions(model, trace, layer, top, bn=bn)
+    channels, values, recons, ranks = distinct_reconstructions(
+        model, trace, layer, top, threshold=distinct, bn=bn
+    )
     return LayerAnalysis(
         layer=layer,
         frames=np.asarray(frames),
@@ -130,6 +168,8 @@ def analyse_layer(
         channels=channels.cpu().numpy(),
         values=values.cpu().numpy(),
         recons=recons.cpu().numpy(),
+        ranks=ranks.cpu().numpy(),
+        distinct=float(distinct),
     )
 
 
@@ -157,17 +197,16 @@ def frame_picture(analysis: LayerAnalysis, n: int, path: str | Path, title: str 
     ax.set_axis_off()
     ax = fig.add_subplot(grid[0, -1])
     ax.imshow(heat_overlay(frame, np.abs(recons).sum(axis=0)))
-    ax.set_title(f"overlay of the top {k}", fontsize=8)
+    ax.set_title(f"overlay of the {k} shown", fontsize=8)
     ax.set_axis_off()
     for r in range(k):
         ax = fig.add_subplot(grid[1, r])
         image, limit = _signed(recons[r])
         ax.imshow(image, cmap="RdBu_r", vmin=-limit, vmax=limit)
-        ax.set_title(f"#{r + 1}: channel {a.channels[n, r]}, peak {a.values[n, r]:.2f}",
-                     fontsize=8)  # fmt: skip
+        ax.set_title(f"channel {a.channels[n, r]}: {_rank(a.ranks[n, r])}, peak "
+                     f"{a.values[n, r]:.2f}", fontsize=8)  # fmt: skip
         ax.set_axis_off()
-    if title:
-        fig.suptitle(title, fontsize=9)
+    fig.suptitle(f"{title}\n{_shown(a)}" if title else _shown(a), fontsize=9)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
@@ -205,10 +244,11 @@ def contact_sheet(analysis: LayerAnalysis, path: str | Path, title: str = "") ->
         for r in range(k):
             image, limit = _signed(a.recons[i, r])
             axes[i, r + 2].imshow(image, cmap="RdBu_r", vmin=-limit, vmax=limit)
-            axes[i, r + 2].set_title(f"ch {a.channels[i, r]} ({a.values[i, r]:.2f})", fontsize=8)
+            axes[i, r + 2].set_title(f"ch {a.channels[i, r]} · {_rank(a.ranks[i, r])} · "
+                                     f"{a.values[i, r]:.2f}", fontsize=8)  # fmt: skip
         for ax in axes[i]:
             ax.set_axis_off()
-    fig.suptitle(title or f"{a.layer}: deconvolution of the {k} strongest channels", fontsize=10)
+    fig.suptitle(f"{title}\n{_shown(a)}" if title else f"{a.layer}: {_shown(a)}", fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
