@@ -150,6 +150,41 @@ def test_pointers_name_only_a_file_beside_them(good_run, tmp_path, name, pointer
     assert not (run / "checkpoints" / "best").exists()  # no evaluation: no best
 
 
+@pytest.fixture(scope="module")
+def supervised_model(tmp_path_factory):
+    run = tmp_path_factory.mktemp("sup") / "run"
+    result = runner.invoke(app, ["train", "--algo", "supervised", "--preset", "tiny",
+                                 "--run-dir", str(run)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    return run / "model.h5"
+
+
+def _replace(path, name, make):
+    with h5py.File(path, "a") as f:
+        del f[name]
+        make(f, name)
+
+
+SUPERVISED_DAMAGE = {
+    "external_link": lambda f, n: f.__setitem__(n, h5py.ExternalLink(f.filename + ".x", "/w")),
+    "soft_link": lambda f, n: f.__setitem__(n, h5py.SoftLink("/model/convs.1.running_mean")),
+    "object_dtype": lambda f, n: f.create_dataset(n, data=["a"] * 4, dtype=h5py.string_dtype()),
+    "nan": lambda f, n: f.create_dataset(n, data=np.full(4, np.nan, np.float32)),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(SUPERVISED_DAMAGE))
+def test_a_hostile_supervised_model_is_one_line(supervised_model, tmp_path, damage):
+    bad = tmp_path / "model.h5"
+    shutil.copy(supervised_model, bad)
+    with h5py.File(bad, "r") as f:
+        assert f["model/convs.1.bias"].shape == (4,)
+    _replace(bad, "model/convs.1.bias", SUPERVISED_DAMAGE[damage])
+    before = folder_digest(tmp_path)
+    _refused(["race", "--agent", "supervised", "--checkpoint", str(bad), "--episodes", "1"],
+             tmp_path, before, expect="model.h5")  # fmt: skip
+
+
 # --- bad input ------------------------------------------------------------------------------
 @pytest.mark.parametrize(
     "args, expect",
@@ -188,6 +223,13 @@ def test_bad_race_and_eval_options_are_one_line(args):
     result = runner.invoke(app, args)
     assert result.exit_code == 2
     assert f"(see kartrl {args[0]} --help)" in one_error_line(result.output)
+
+
+def test_resume_steps_below_the_progress_are_refused_and_change_nothing(good_run, tmp_path):
+    run = _fresh(good_run, tmp_path, lambda run: None)
+    before = folder_digest(run)
+    line = _refused(["train", "--resume", str(run), "--steps", "30"], run, before)
+    assert "--steps 30 is below the run's progress (60 steps)" in line
 
 
 def test_a_run_folder_that_cannot_be_created_is_one_line(tmp_path):

@@ -11,6 +11,7 @@ from run_files import ROOT
 from typer.testing import CliRunner
 
 from kartrl.cli import app
+from kartrl.runs import RunStore
 
 runner = CliRunner()
 SHIPPED = ROOT / "models" / "drqn-farm.h5"
@@ -100,3 +101,15 @@ def test_visualize_a_carracing_checkpoint(tmp_path):
     assert "wrote 3 picture(s)" in text
     assert sorted(p.name for p in out.glob("*.png")) == [
         "conv4_frame00.png", "conv4_frame01.png", "conv4_sheet.png"]  # fmt: skip
+
+
+def test_threads_are_one_unless_told_and_every_command_takes_them(tmp_path):
+    run = tmp_path / "run"
+    ok("train", "--preset", "tiny", "--steps", "20", "--run-dir", str(run))
+    assert RunStore.open(run).config.run.torch_threads == 1
+    ok("train", "--resume", str(run), "--steps", "30", "--threads", "2")
+    assert RunStore.open(run).config.run.torch_threads == 2
+    ok("race", "--agent", "straight", "--episodes", "1", "--threads", "1")
+    ok("eval", "--checkpoint", str(run), "--episodes", "1", "--threads", "1")
+    ok("visualize", "--checkpoint", str(run), "--frames", "1", "--steps", "5", "--threads", "1",
+       "--out", str(tmp_path / "pictures"))  # fmt: skip

@@ -46,6 +46,7 @@ from kartrl.baselines.steering import SteeringNet
 from kartrl.baselines.supervised.config import SupervisedConfig
 from kartrl.runs.atomic import atomic_h5, rewrite_h5
 from kartrl.runs.errors import RunError
+from kartrl.runs.h5safe import members, open_kartrl_file, read_array
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -273,29 +274,34 @@ def resolve_model(path: str | Path) -> Path:
 def load_model(path: str | Path, device: str | torch.device = "cpu") -> SupervisedModel:
     """Read a model file (or a run folder's ``model.h5``) and rebuild its network.
 
+    Every tensor is checked against the network the stored config builds before it is read,
+    through :mod:`kartrl.runs.h5safe` (plain numbers of the expected shape, stored in the file,
+    no links), and must be finite.
+
     Raises:
         RunError: missing, unreadable, incomplete or foreign file, newer schema, or tensors
-            that do not fit the stored architecture.
+            that do not fit the stored architecture or are not finite.
     """
     path = resolve_model(path)
-    try:
-        with h5py.File(path, "r") as f:
-            _check_kind(f, path, MODEL_KIND, "supervised model")
-            if not f.attrs.get("complete", False):
-                raise RunError(f"{path}: supervised model file is incomplete")
-            config = SupervisedConfig.from_dict(json.loads(f.attrs["config"]))
-            state = {k: torch.from_numpy(np.array(v[()])) for k, v in f["model"].items()}
-            round_index = int(f.attrs["round"])
-            samples = int(f.attrs["samples"])
-            metrics = json.loads(f.attrs["metrics"])
-    except RunError:
-        raise
-    except (OSError, KeyError, ValueError, json.JSONDecodeError) as exc:
-        raise RunError(f"cannot read supervised model {path}: {exc}") from exc
-    try:
+    with open_kartrl_file(path, MODEL_KIND, (1, SCHEMA_VERSION), "supervised model") as f:
+        config = SupervisedConfig.from_dict(json.loads(f.attrs["config"]))
         net = SteeringNet(config.obs_shape, config.model)
-        net.load_state_dict(state)
-    except (RuntimeError, ValueError) as exc:
-        raise RunError(f"{path}: stored tensors do not fit the stored architecture: {exc}") from exc
+        like = net.state_dict()
+        stored = dict(members(f["model"], path))
+        if set(stored) != set(like):
+            missing, extra = sorted(set(like) - set(stored)), sorted(set(stored) - set(like))
+            raise RunError(f"{path}: stored tensors do not fit the stored architecture: "
+                           f"missing {missing[:3]}, unexpected {extra[:3]}")  # fmt: skip
+        state = {}
+        for key, ref in like.items():
+            data = read_array(stored[key], path, shape=tuple(ref.shape))
+            tensor = torch.from_numpy(np.array(data, dtype=ref.numpy().dtype))
+            if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+                raise RunError(f"{path}: model/{key} holds non-finite values")
+            state[key] = tensor
+        round_index = int(f.attrs["round"])
+        samples = int(f.attrs["samples"])
+        metrics = json.loads(f.attrs["metrics"])
+    net.load_state_dict(state)
     net.to(device).eval()
     return SupervisedModel(path, config, net, round_index, samples, metrics)
