@@ -11,12 +11,12 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from kartrl.cli.common import AsJson, console, err_console, fail, fmt_time, user_errors
+from kartrl.cli.common import AsJson, Command, console, err_console, fail, fmt_time, user_errors
 
 runs_app = typer.Typer(help="List, inspect, export and compare run folders.", no_args_is_help=True)
 
 
-@runs_app.command("list")
+@runs_app.command("list", cls=Command)
 def runs_list(
     folder: Annotated[
         str, typer.Argument(metavar="FOLDER", help="Folder holding run folders.")
@@ -57,7 +57,7 @@ def runs_list(
         console.print(f"[dim]skipped: {note}[/]", highlight=False)
 
 
-@runs_app.command("show")
+@runs_app.command("show", cls=Command)
 def runs_show(
     run: Annotated[str, typer.Argument(metavar="RUN", help="A run folder.")],
     as_json: AsJson = False,
@@ -83,7 +83,7 @@ def runs_show(
     console.print_json(json.dumps(info["config"]))
 
 
-@runs_app.command("export")
+@runs_app.command("export", cls=Command)
 def runs_export(
     run: Annotated[str, typer.Argument(metavar="RUN", help="A run folder.")],
     out: Annotated[
@@ -128,7 +128,7 @@ def runs_export(
         console.print(f"races: {done}/{total} finished, mean time {mean} s")
 
 
-@runs_app.command("compare")
+@runs_app.command("compare", cls=Command)
 def runs_compare(
     paths: Annotated[
         list[str],
