@@ -62,10 +62,13 @@ def test_resumed_runs_equal_a_straight_run_bit_for_bit(tmp_path):
     assert 400 in ends and 730 not in ends  # one stop on an episode end, one inside one
     with h5py.File(twice / "checkpoints" / "step_00000730.h5", "r") as f:
         actor = json.loads(f.attrs["actor"])
-        assert actor["in_episode"] and actor["ep_length"] == 30
+        assert actor["in_episode"] == [True] and actor["ep_length"] == [30]
     with h5py.File(twice / "checkpoints" / "step_00000400.h5", "r") as f:
+        # at an episode end the env has already started the next one (SAME_STEP autoreset):
+        # its state, with the random state that start was drawn from, is in the checkpoint
         actor = json.loads(f.attrs["actor"])
-        assert not actor["in_episode"] and actor["env"] is not None  # the env's random state
+        assert actor["episode_start"] == [True] and actor["ep_length"] == [0]
+        assert actor["env"][0] is not None
     for resumed in (once, twice):
         assert_same_runs(straight, resumed, step=1000)
 
@@ -202,11 +205,6 @@ def test_a_full_disk_is_one_error_line_and_the_run_resumes(tmp_path, monkeypatch
 
 
 # --- what a refused resume must not change --------------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="kartrl/train/start.py resume_run writes the new --steps into run.h5 "
-    "(store.update_config) before the loop reads the resume point and finds it damaged",
-)
 def test_a_refused_resume_with_more_steps_changes_nothing(tmp_path):
     run = stopped_run(tmp_path / "run", total=120, stop_at=60, every=60)
     flip_bit(run / "checkpoints/step_00000060.h5", "learner/online/lstm.weight_hh_l0")

@@ -204,11 +204,6 @@ def test_bad_train_input_is_one_line_and_leaves_no_folder(tmp_path, args, expect
     assert not run.exists()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="kartrl/train/start.py new_run appends run.seed=<--seed> and env.track=<--track> "
-    "after the --set overrides, so --set run.seed=... and --set env.track=... are dropped",
-)
 def test_set_run_seed_is_not_dropped(tmp_path):
     run = tmp_path / "run"
     result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "1",

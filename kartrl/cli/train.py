@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from kartrl.cli.common import Preset, Threads, Track, console, fail, parse_tracks, user_errors
-from kartrl.envs.registry import ENV_KINDS
+from kartrl.envs.registry import ENV_KINDS, env_kind
 
 ENV_HELP = ", ".join(f"{k.usage} ({k.summary})" for k in ENV_KINDS.values())
 
@@ -164,7 +164,10 @@ def train(
     target = f"{folder}/checkpoints/best" if best is not None else str(folder)
     if best is not None:
         console.print(f"best by its greedy evaluations: {best.name}")
-    console.print(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
+    if env_kind(start.cfg.env.kind).tracks:
+        console.print(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
+    else:
+        console.print(f"evaluate it: kartrl eval --checkpoint {target}")
 
 
 def _train_supervised(track, preset, seed, run_dir, overrides) -> None:

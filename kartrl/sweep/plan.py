@@ -28,7 +28,7 @@ TRAIN_OWNED = {
     "run.seed": "the sweep's seeds (--seeds)",
     "env.kind": "kartrl train (a sweep runs the built-in simulator)",
 }
-"""Keys ``kartrl train`` sets from its own options after the ``--set`` overrides: no grid or
+"""Keys ``kartrl train`` sets from its own options (``--track``, ``--seed``): no grid or
 ``--set`` key may name them."""
 
 
@@ -63,9 +63,9 @@ class SweepPlan:
     runs: list[PlannedRun]
 
     def config(self, run: PlannedRun) -> Config:
-        """The config ``kartrl train`` builds for ``run`` (its options after the overrides)."""
-        sets = [*self.overrides, *run.sets, f"env.track={self.track}", f"run.seed={run.seed}",
-                "env.kind=kart"]  # fmt: skip
+        """The config ``kartrl train`` builds for ``run`` (its options, then the overrides)."""
+        sets = [f"env.track={self.track}", f"run.seed={run.seed}", "env.kind=kart",
+                *self.overrides, *run.sets]  # fmt: skip
         return build_config(self.preset, sets)
 
     def new_command(self, run: PlannedRun, folder: Path, python: str) -> list[str]:

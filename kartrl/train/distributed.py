@@ -46,6 +46,7 @@ from kartrl.machine import use_threads
 from kartrl.model import build_model
 from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.runs import RunStore
+from kartrl.runs.store import ResumePoint
 from kartrl.train.actor import Actor, make_vector_env
 from kartrl.train.chunks import ChunkRecorder, insert_chunk
 from kartrl.train.keeper import TrainResult, discrete_actions
@@ -167,7 +168,7 @@ def train_distributed(
     progress: Progress | None = None,
     run: RunStore | None = None,
     stop: StopFlag = None,
-    resume: bool = False,
+    resume: bool | ResumePoint = False,
 ) -> TrainResult:
     """Train with ``run.actors`` actor processes; the arguments of :func:`kartrl.train.train`
     (``env_factory`` makes the learner's evaluation env; the actors make theirs from the

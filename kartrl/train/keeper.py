@@ -77,16 +77,19 @@ class RunKeeper:
         self.best: dict[str, Any] | None = None
         self.last: Path | None = None
 
-    def begin(self, learner: Learner, resume: bool) -> tuple[ResumePoint | None, list[str]]:
-        """Start the run: ``(resume point, notes)``. On a resume the learner gets the
-        checkpoint's state (the caller restores the rest from the point), rows newer than it
-        are dropped and ``best`` is recomputed; a new run may start from ``run.init_from``."""
+    def begin(
+        self, learner: Learner, resume: bool | ResumePoint
+    ) -> tuple[ResumePoint | None, list[str]]:
+        """Start the run: ``(resume point, notes)``. On a resume (``True``, or the point
+        already read) the learner gets the checkpoint's state (the caller restores the rest
+        from the point), rows newer than it are dropped and ``best`` is recomputed; a new run
+        may start from ``run.init_from``."""
         r, notes = self.cfg.run, []
         point = None
-        if resume:
+        if resume is not False:
             if self.run is None:
                 raise ValueError("resume=True needs the run to resume")
-            point = self.run.resume_point()
+            point = resume if isinstance(resume, ResumePoint) else self.run.resume_point()
             notes += [f"passed over {s}" for s in point.skipped]
             if point.checkpoint is not None:
                 learner.load_state_dict(point.checkpoint.learner_state)

@@ -31,6 +31,7 @@ from kartrl.config import Config
 from kartrl.envs.factory import EnvFactory
 from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.runs import RunStore
+from kartrl.runs.store import ResumePoint
 from kartrl.train.actor import Actor, make_vector_env
 from kartrl.train.keeper import TrainResult, discrete_actions
 from kartrl.train.session import Session
@@ -45,7 +46,7 @@ def train(
     progress: Progress | None = None,
     run: RunStore | None = None,
     stop: StopFlag = None,
-    resume: bool = False,
+    resume: bool | ResumePoint = False,
 ) -> TrainResult:
     """Train a DRQN on envs from ``env_factory`` as configured by ``cfg``.
 
@@ -61,7 +62,8 @@ def train(
         progress: receives episode rows, update rows, evaluations, status and messages.
         run: run folder to write tables and checkpoints to (``None``: nothing is written).
         stop: stop flag (``threading.Event`` or callable); checked after every step.
-        resume: continue ``run`` from its newest resumable checkpoint: learner, optimiser,
+        resume: continue ``run`` from its newest resumable checkpoint (``True``, or the
+            :class:`~kartrl.runs.store.ResumePoint` already read): learner, optimiser,
             replay contents, random states, the episodes in progress and the step counter are
             restored, and table rows written after that checkpoint are dropped. With the same
             config (``total_steps`` may grow), the result equals an uninterrupted run. A run

@@ -68,7 +68,7 @@ class Session:
         self.meter = Throughput(0, 0)
         self.started = time.monotonic()
 
-    def begin(self, resume: bool) -> ResumePoint | None:
+    def begin(self, resume: bool | ResumePoint) -> ResumePoint | None:
         """Start or resume: the learner, the replay and the random states come back from the
         resume point (which is returned, for the caller's own part); the report starts."""
         point, notes = self.keeper.begin(self.learner, resume)

@@ -26,6 +26,7 @@ from kartrl.machine import resolve_device
 from kartrl.runs import RunStore, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.lock import RunLock
+from kartrl.runs.store import ResumePoint
 from kartrl.train.warm_start import load_warm_start
 
 __all__ = ["RunStart", "new_run", "resume_run", "run_label"]
@@ -34,14 +35,19 @@ __all__ = ["RunStart", "new_run", "resume_run", "run_label"]
 @dataclass
 class RunStart:
     """A run ready to train: its config, store and folder, and the writer lock it holds
-    (release it with :meth:`close`). ``start_step`` is where training begins."""
+    (release it with :meth:`close`). A resumed run carries the point it resumes from, read
+    once (``train(..., resume=start.point)``)."""
 
     cfg: Config
     store: RunStore
     folder: Path
     lock: RunLock
-    resume: bool
-    start_step: int = 0
+    point: ResumePoint | None = None
+
+    @property
+    def resume(self) -> ResumePoint | bool:
+        """What :func:`kartrl.train.train` takes as ``resume``."""
+        return self.point if self.point is not None else False
 
     def close(self) -> None:
         """Flush the tables and let go of the run."""
@@ -97,9 +103,9 @@ def new_run(
         ValueError, KartrlError, RunError: bad input, said in one line; nothing is created.
     """
     kind, _ = parse_env(env)
-    sets = [*overrides, f"env.track={track}", f"run.seed={seed}", f"env.kind={env}",
+    sets = [f"env.track={track}", f"run.seed={seed}", f"env.kind={env}",
             *_changes(steps=steps, checkpoint_every=checkpoint_every, device=device,
-                      threads=threads, envs=envs, actors=actors)]  # fmt: skip
+                      threads=threads, envs=envs, actors=actors), *overrides]  # fmt: skip
     if env_kwargs:
         parse_env_kwargs(env_kwargs)
         sets.append(f"env.kwargs={env_kwargs}")
@@ -131,7 +137,7 @@ def new_run(
         if not existed:
             shutil.rmtree(folder, ignore_errors=True)
         raise
-    return RunStart(cfg, store, folder, lock, resume=False)
+    return RunStart(cfg, store, folder, lock)
 
 
 def resume_run(
@@ -165,10 +171,10 @@ def resume_run(
         if done >= cfg.run.total_steps:
             lock.release()
             return None
-        store.check_resumable()
+        point = store.resume_point()  # read once: a damaged run fails here, unchanged
         if cfg != store.config:
             store.update_config(cfg)
     except BaseException:
         lock.release()
         raise
-    return RunStart(cfg, store, folder, lock, resume=True, start_step=done)
+    return RunStart(cfg, store, folder, lock, point)
