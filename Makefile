@@ -14,7 +14,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q "$(TORCH)"
-	$(BIN)/pip install -q -e ".[dev,carracing,video,ray]"
+	$(BIN)/pip install -q -e ".[dev,carracing,video,ray,tensorboard]"
 	touch $@
 
 test: install

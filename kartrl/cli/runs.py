@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from kartrl.cli.common import AsJson, Command, console, err_console, fail, fmt_time, user_errors
+from kartrl.cli.watch import export_tensorboard_command
 
 runs_app = typer.Typer(help="List, inspect, export and compare run folders.", no_args_is_help=True)
 
@@ -85,10 +86,25 @@ def runs_show(
 
 @runs_app.command("export", cls=Command)
 def runs_export(
-    run: Annotated[str, typer.Argument(metavar="RUN", help="A run folder.")],
-    out: Annotated[
-        str, typer.Option(metavar="FILE", help="Model file to write, e.g. models/drqn-farm.h5.")
+    run: Annotated[
+        str, typer.Argument(metavar="RUN", help="A run folder (with --tensorboard: or a run.h5).")
     ],
+    out: Annotated[
+        str | None,
+        typer.Option(
+            metavar="FILE",
+            help="Model file to write, e.g. models/drqn-farm.h5 (with --tensorboard: a folder, "
+            "default RUN/tb).",
+        ),
+    ] = None,
+    tensorboard: Annotated[
+        bool,
+        typer.Option(
+            metavar="",
+            help="Write the run's scalars as TensorBoard event files instead (RUN may be a "
+            "run.h5 file, e.g. models/drqn-farm.run.h5).",
+        ),
+    ] = False,
     checkpoint: Annotated[
         str | None,
         typer.Option(
@@ -107,7 +123,12 @@ def runs_export(
         bool, typer.Option(metavar="", help="Overwrite files that exist (a shipped model too).")
     ] = False,
 ):
-    """Ship a run's model: checkpoint, run tables and a JSON log (with a race result)."""
+    """Ship a run's model: checkpoint, run tables and a JSON log (with a race result); or,
+    with --tensorboard, write its scalars as TensorBoard event files."""
+    if tensorboard:
+        return export_tensorboard_command(run, out, checkpoint, force)
+    if out is None:
+        raise fail("--out FILE is needed: the model file to write")
     with user_errors():
         from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
         from kartrl.runs.summary import export_model, export_paths  # lazy: CLI start-up

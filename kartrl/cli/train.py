@@ -115,12 +115,22 @@ def train(
             help="Join this Ray cluster (ray://host:10001 or host:6379) for --actors.",
         ),
     ] = None,
+    tensorboard: Annotated[
+        bool | None,
+        typer.Option(
+            "--tensorboard/--no-tensorboard",
+            metavar="",
+            show_default="on when the tensorboard extra is installed",
+            help="Write TensorBoard scalars to RUN/tb/ as it trains.",
+        ),
+    ] = None,
 ):
     """Train the paper's DRQN from pixels; Ctrl-C saves a checkpoint and stops cleanly."""
     if address is not None:
         os.environ["RAY_ADDRESS"] = address  # ray.init() reads it
     if algo == "supervised":
-        given = (steps, device, checkpoint_every, resume, env, env_kwargs, init_from, envs, actors)
+        given = (steps, device, checkpoint_every, resume, env, env_kwargs, init_from, envs, actors,
+                 tensorboard)  # fmt: skip
         if any(v is not None for v in given):
             raise fail("--algo supervised takes --track, --preset, --seed, --run-dir and --set")
         return _train_supervised(track or "farm", preset or "cpu", seed, run_dir, overrides)
@@ -128,7 +138,10 @@ def train(
         raise fail(f"unknown algo {algo!r}: choose drqn or supervised")
 
     with user_errors():
+        from kartrl.runs.tensorboard import check_tensorboard  # lazy: CLI start-up
         from kartrl.train.start import new_run, resume_run  # lazy: CLI start-up
+
+        tensorboard = check_tensorboard(tensorboard)
 
         if resume is not None:
             given = (track, preset, seed, run_dir, env, env_kwargs, init_from, envs, actors)
@@ -151,7 +164,7 @@ def train(
                             init_from=init_from, run_dir=run_dir, steps=steps,
                             checkpoint_every=checkpoint_every, device=device,
                             threads=threads, envs=envs, actors=actors)  # fmt: skip
-        result = _train_in_terminal(start)
+        result = _train_in_terminal(start, tensorboard)
     folder, store = start.folder, start.store
     how = "stopped by Ctrl-C" if result.stopped else "done"
     console.print(
@@ -168,6 +181,8 @@ def train(
         console.print(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
     else:
         console.print(f"evaluate it: kartrl eval --checkpoint {target}")
+    if tensorboard:
+        console.print(f"watch it: tensorboard --logdir {folder.parent}  (scalars in {folder}/tb)")
 
 
 def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
@@ -196,10 +211,13 @@ def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
                   f"--checkpoint {result.model_path}")  # fmt: skip
 
 
-def _train_in_terminal(start):
-    """Run training with the live panel; the first Ctrl-C asks the loop to save and stop."""
+def _train_in_terminal(start, tensorboard: bool = False):
+    """Run training with the live panel (and, with ``tensorboard``, TensorBoard scalars in
+    RUN/tb/); the first Ctrl-C asks the loop to save and stop."""
     from kartrl.console import LivePanel  # lazy: CLI start-up
     from kartrl.envs.factory import make_env_factory  # lazy: CLI start-up
+    from kartrl.progress import Fanout  # lazy: CLI start-up
+    from kartrl.runs.tensorboard import TensorBoardWriter  # lazy: CLI start-up
     from kartrl.train import train as run_training  # lazy: CLI start-up
     from kartrl.train.start import run_label  # lazy: CLI start-up
 
@@ -213,9 +231,16 @@ def _train_in_terminal(start):
     cfg = start.cfg
     previous = signal.signal(signal.SIGINT, on_sigint)
     title = f"kartrl train · {run_label(cfg)} · {cfg.preset} · {start.folder}"
+    progress, writer = LivePanel(console, title), None
     try:
-        return run_training(cfg, make_env_factory(cfg), progress=LivePanel(console, title),
-                            run=start.store, stop=stop, resume=start.resume)  # fmt: skip
+        if tensorboard:
+            resumed_at = start.point.step if start.point is not None else None
+            writer = TensorBoardWriter(start.folder / "tb", resumed_at=resumed_at)
+            progress = Fanout(progress, writer)
+        return run_training(cfg, make_env_factory(cfg), progress=progress, run=start.store,
+                            stop=stop, resume=start.resume)  # fmt: skip
     finally:
         signal.signal(signal.SIGINT, previous)
+        if writer is not None:
+            writer.finish()  # a no-op after the loop's own finish
         start.close()

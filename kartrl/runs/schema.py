@@ -8,6 +8,7 @@ Run folder layout::
     <run>/checkpoints/step_XXXXXXXX.h5
     <run>/checkpoints/latest        text: the file name of the newest complete checkpoint
     <run>/snapshots/replay_XXXXXXXX.h5   the replay buffer at that step (see snapshot.py)
+    <run>/tb/events.out.tfevents.*       TensorBoard scalars, when installed (tensorboard.py)
 
 Checkpoint file layout (``kind = "kartrl.checkpoint"``)::
 
