@@ -4,14 +4,23 @@ from __future__ import annotations
 
 import json
 import sys
-from contextlib import nullcontext
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
-from kartrl.cli.common import AsJson, Threads, console, fmt_time, parse_tracks, user_errors
+from kartrl.cli.common import (
+    AsJson,
+    Threads,
+    console,
+    err_console,
+    fmt_time,
+    parse_tracks,
+    user_errors,
+)
+from kartrl.cli.race_progress import RaceProgress
+from kartrl.cli.videos import video_files
 from kartrl.errors import KartrlError
 
 RACE_AGENTS = ("drqn", "expert", "supervised", "straight", "random")
@@ -53,7 +62,25 @@ def race(
     seed: Annotated[int, typer.Option(min=0, metavar="N", help="Race i starts from seed + i.")] = 0,
     video: Annotated[
         str | None,
-        typer.Option(metavar="FILE", help="Record the first race of the first track as mp4."),
+        typer.Option(
+            metavar="PATH",
+            help="Record the first race: FILE.mp4 (H.264), .webp or .gif of the first track "
+            "and agent, or a folder: TRACK-AGENT.mp4 for each (with --compare, every cell).",
+        ),
+    ] = None,
+    video_width: Annotated[
+        int | None,
+        typer.Option(
+            min=16, metavar="PX", show_default="the render's, 640", help="Scale the video down."
+        ),
+    ] = None,
+    video_clip: Annotated[
+        str | None,
+        typer.Option(
+            metavar="START:END",
+            show_default="the whole race",
+            help="Keep only these seconds of the video, e.g. 20:30 (a short README loop).",
+        ),
     ] = None,
     as_json: AsJson = False,
     threads: Threads = None,
@@ -66,36 +93,37 @@ def race(
         if compare and checkpoint is not None:
             raise ValueError("--compare races the shipped models; drop --checkpoint "
                              "(or race one agent)")  # fmt: skip
+        agents = list(TABLE1_AGENTS) if compare else [agent]
+        videos = video_files(video, video_width, video_clip, tracks, agents)
         from kartrl.evaluate.agents import drqn_checkpoint, make_race_agent  # lazy: CLI start-up
         from kartrl.evaluate.protocol import race as run_races  # lazy: CLI start-up
         from kartrl.machine import use_threads  # lazy: CLI start-up
 
         use_threads(1 if threads is None else threads)
-        agents = list(TABLE1_AGENTS) if compare else [agent]
         summaries, missing, young = [], {}, {}
-        for i, name in enumerate(tracks):
-            for who in agents:
-                source = checkpoint
-                if who == "drqn" and not compare:
-                    source, how = drqn_checkpoint(name, checkpoint)
-                    if not as_json and checkpoint is None:
-                        console.print(f"[dim]drqn on {name}: {source} ({how})[/]",
-                                      highlight=False)  # fmt: skip
-                try:
-                    driver = make_race_agent(who, name, source)
-                except KartrlError as exc:
-                    if not compare:
-                        raise
-                    missing[(name, who)] = str(exc)  # a Table 1 cell without a model
-                    continue
-                status = f"racing {who} on {name}…"
-                with console.status(status, spinner="dots") if not as_json else nullcontext():
-                    first = i == 0 and who == agents[0]
+        with RaceProgress.for_output(console, err_console, as_json) as bars:
+            for name in tracks:
+                for who in agents:
+                    source = checkpoint
+                    if who == "drqn" and not compare:
+                        source, how = drqn_checkpoint(name, checkpoint)
+                        if checkpoint is None:
+                            bars.note(f"[dim]drqn on {name}: {source} ({how})[/]")
+                    try:
+                        driver = make_race_agent(who, name, source)
+                    except KartrlError as exc:
+                        if not compare:
+                            raise
+                        missing[(name, who)] = str(exc)  # a Table 1 cell without a model
+                        continue
+                    series = bars.series(name, who, episodes)
                     summaries.append(run_races(driver, name, episodes=episodes, seed=seed,
-                                               video=video if first else None))  # fmt: skip
-                ckpt = getattr(driver, "checkpoint", None)
-                if ckpt is not None and ckpt.step < YOUNG and summaries[-1].dnf:
-                    young[ckpt.path] = ckpt.step
+                                               video=videos.get((name, who)),
+                                               on_race=series.on_race,
+                                               on_step=series.on_step))  # fmt: skip
+                    ckpt = getattr(driver, "checkpoint", None)
+                    if ckpt is not None and ckpt.step < YOUNG and summaries[-1].dnf:
+                        young[ckpt.path] = ckpt.step
     if as_json:
         rows = [s.to_dict() for s in summaries]
         rows += [{"track": t, "agent": a, "error": e} for (t, a), e in missing.items()]
@@ -113,8 +141,10 @@ def race(
             "preset's DRQNs first finished a race after 128k to 213k steps (docs/training.md)",
             highlight=False,
         )
-    if video:
-        console.print(f"video of the first race: {video}")
+    for (name, who), spec in videos.items():
+        if any(s.track == name and s.agent == who for s in summaries):
+            console.print(f"video of the first race of {who} on {name}: {spec.path}",
+                          highlight=False, soft_wrap=True)  # fmt: skip
 
 
 def race_table(summaries, episodes: int) -> Table:
@@ -186,7 +216,11 @@ def eval_command(
 
         use_threads(1 if threads is None else threads)
         source, _ = drqn_checkpoint(track or "farm", checkpoint, newest_run_first=False)
-        result = evaluate(source, track=track, episodes=episodes, epsilon=epsilon, seed=seed)
+        where = track or ("farm" if checkpoint is None else Path(source).name)
+        with RaceProgress.for_output(console, err_console, as_json) as bars:
+            series = bars.series(where, "drqn", episodes)
+            result = evaluate(source, track=track, episodes=episodes, epsilon=epsilon, seed=seed,
+                              on_race=series.on_race, on_step=series.on_step)  # fmt: skip
     if as_json:
         sys.stdout.write(json.dumps(result.to_dict(), indent=2) + "\n")
         return

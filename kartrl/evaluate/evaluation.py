@@ -60,6 +60,7 @@ def evaluate(
     seed: int = 0,
     store: bool = True,
     on_race=None,
+    on_step=None,
 ) -> Evaluation:
     """Race the checkpoint ``episodes`` times at ``epsilon`` (default greedy, as in the paper).
 
@@ -68,13 +69,14 @@ def evaluate(
         track: where to drive (default: the track it was trained on).
         store: append the result to the run's ``evaluations`` table when there is a run.
         on_race: called with ``(i, RaceRecord)`` after each race.
+        on_step: called with ``(i, info)`` after every step of race ``i``.
     """
     if not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must be between 0 and 1, got {epsilon}")
     agent = DRQNAgent.load(checkpoint, epsilon=epsilon, seed=seed)
     ckpt = agent.checkpoint
     track = track or agent.config.env.track
-    summary = race(agent, track, episodes=episodes, seed=seed, on_race=on_race)
+    summary = race(agent, track, episodes=episodes, seed=seed, on_race=on_race, on_step=on_step)
     folder = run_folder_of(Path(ckpt.path))
     result = Evaluation(str(ckpt.path), ckpt.step, track, epsilon, seed, summary,
                         str(folder) if folder and store else None)  # fmt: skip

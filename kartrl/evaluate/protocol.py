@@ -11,15 +11,17 @@ run's ``evaluations`` table.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from kartrl.evaluate.video import VideoWriter
+from kartrl.evaluate.video import VideoSpec, VideoWriter, race_clock
 
 __all__ = [
     "RaceAgent",
@@ -148,33 +150,59 @@ def run_episode(
             return RaceRecord.from_info(info, reward, steps)
 
 
+def result_text(record: RaceRecord) -> str:
+    """How a video's last frame names a race's result: ``FINISH 1'28.27"`` or ``DNF``."""
+    if record.finished and math.isfinite(record.race_time):
+        return f"FINISH {race_clock(record.race_time)}"
+    return "FINISH" if record.finished else "DNF"
+
+
 def race(
     agent: RaceAgent,
     track: str,
     episodes: int = 10,
     seed: int = 0,
-    video: str | None = None,
+    video: str | Path | VideoSpec | None = None,
     on_race: Callable[[int, RaceRecord], None] | None = None,
+    on_step: Callable[[int, dict], None] | None = None,
 ) -> RaceSummary:
-    """Race ``agent`` ``episodes`` times on ``track``; ``video`` records the first race as mp4."""
+    """Race ``agent`` ``episodes`` times on ``track``.
+
+    Args:
+        video: record the first race (a file, see :mod:`kartrl.evaluate.video`, or a
+            :class:`~kartrl.evaluate.video.VideoSpec` with a width and a clip), captioned with
+            the agent and the track, its last frame held with the result.
+        on_race: called with ``(i, RaceRecord)`` after race ``i``.
+        on_step: called with ``(i, info)`` after every step of race ``i`` (progress bars).
+    """
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {episodes}")
-    env = agent.make_env(track, render_mode="rgb_array" if video else None)
+    spec = video if isinstance(video, VideoSpec) or video is None else VideoSpec(Path(video))
+    env = agent.make_env(track, render_mode="rgb_array" if spec else None)
     summary = RaceSummary(track=track, agent=agent.name)
     try:
         for i in range(episodes):
-            if video and i == 0:
+            hook = None
+            if on_step is not None:
+                hook = functools.partial(_step_hook, on_step, i)
+            if spec is not None and i == 0:
                 fps = 30.0 / getattr(env.unwrapped, "frame_skip", 1)
-                with VideoWriter(video, fps) as writer:
-                    record = run_episode(agent, env, seed + i, video=writer)
+                with VideoWriter(spec.path, fps, width=spec.width, clip=spec.clip,
+                                 caption=f"{agent.name} on {track}") as writer:  # fmt: skip
+                    record = run_episode(agent, env, seed + i, video=writer, on_step=hook)
+                    writer.end(result_text(record))
             else:
-                record = run_episode(agent, env, seed + i)
+                record = run_episode(agent, env, seed + i, on_step=hook)
             summary.races.append(record)
             if on_race is not None:
                 on_race(i, record)
     finally:
         env.close()
     return summary
+
+
+def _step_hook(on_step: Callable[[int, dict], None], i: int, obs, action, reward, info) -> None:
+    on_step(i, info)
 
 
 def evaluation_row(
