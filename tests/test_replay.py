@@ -318,3 +318,29 @@ def test_a_registered_priority_rule_is_used_by_the_replay(monkeypatch):
 def test_unknown_priority_mode_is_rejected():
     with pytest.raises(ValueError, match="unknown priority mode 'fancy'"):
         SequenceReplay(ReplayConfig(priority="fancy"), OBS)
+
+
+def test_a_chunk_added_at_once_leaves_the_replay_as_frame_by_frame_adds():
+    """The learner takes actor chunks with one sampler refresh; the store and every priority
+    end up as with one add per frame (here with two streams and td priorities)."""
+    from kartrl.train.chunks import ChunkRecorder
+
+    cfg = ReplayConfig(capacity=120, seq_len=6, burn_in=2, priority="td")
+    one, many = (SequenceReplay(cfg, (8, 8), streams=2) for _ in range(2))
+    recorder = ChunkRecorder((8, 8))
+    for sink in (one, recorder):
+        local = np.random.default_rng(4)
+        for t in range(70):
+            for s in range(2):
+                end = t % 23 == 22
+                frame = local.integers(0, 256, (8, 8), dtype=np.uint8)
+                sink.add(frame, int(local.integers(3)), float(local.normal()), end, False,
+                         t % 23 == 0, stream=s)  # fmt: skip
+                if end:
+                    sink.add_last(frame, stream=s)
+    many.add_chunk(recorder.take())
+    for name in ("obs", "action", "reward", "step_id", "episode_id"):
+        assert np.array_equal(getattr(one.store, name), getattr(many.store, name)), name
+    assert np.array_equal(one.sampler.tree.leaves, many.sampler.tree.leaves)
+    assert np.array_equal(one.sample(8, np.random.default_rng(1)).obs,
+                          many.sample(8, np.random.default_rng(1)).obs)  # fmt: skip

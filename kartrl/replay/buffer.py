@@ -93,11 +93,31 @@ class SequenceReplay:
         """Store the final frame of the episode that just ended."""
         self.sampler.on_add(self.store.add_last(obs, hidden, stream))
 
+    def add_chunk(self, chunk: dict[str, np.ndarray]) -> int:
+        """Store a run of steps and final frames at once (an actor process's chunk, see
+        :mod:`kartrl.train.chunks`: ``action == -1`` marks a final frame), each in its stream,
+        and refresh the sampler once for all of them; returns the frames written. The replay
+        ends up as if they were added one by one."""
+        hidden = chunk.get("hidden")
+        store, slots = self.store, []
+        for j in range(len(chunk["action"])):
+            h = None if hidden is None else hidden[j]
+            stream = int(chunk["stream"][j])
+            if chunk["action"][j] < 0:
+                slots.append(store.add_last(chunk["obs"][j], h, stream))
+            else:
+                slots.append(store.add(chunk["obs"][j], int(chunk["action"][j]),
+                                       float(chunk["reward"][j]), bool(chunk["terminated"][j]),
+                                       bool(chunk["truncated"][j]),
+                                       bool(chunk["episode_start"][j]), h, stream))  # fmt: skip
+        self.sampler.on_slots(np.asarray(slots, np.int64))  # every start they reach, once
+        return len(slots)
+
     def abandon(self, stream: int) -> int:
         """Drop ``stream``'s episode in progress (see :meth:`FrameStore.abandon`); returns how
         many frames were dropped. Everything else in the replay stays."""
         dropped = self.store.abandon(stream)
-        self.sampler.on_drop(dropped)
+        self.sampler.on_slots(dropped)
         return len(dropped)
 
     def sample(self, batch_size: int, rng: np.random.Generator, beta: float = 1.0) -> SequenceBatch:

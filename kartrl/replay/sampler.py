@@ -83,8 +83,9 @@ class SequenceSampler:
         """Refresh the starts whose window contains the just-written ``slot``."""
         self.refresh(self.store.starts_reaching(slot, self.seq_len))
 
-    def on_drop(self, slots: np.ndarray) -> None:
-        """Refresh the starts whose windows contained ``slots`` (a dropped partial episode)."""
+    def on_slots(self, slots: np.ndarray) -> None:
+        """Refresh, once each, the starts whose windows contain ``slots`` (frames written in a
+        batch, or a partial episode dropped)."""
         if len(slots):
             starts = np.unique(np.concatenate([self.store.starts_reaching(int(s), self.seq_len)
                                                for s in slots]))  # fmt: skip

@@ -49,7 +49,7 @@ class SumTree:
         node = self._size + indices
         self._tree[node] = values
         for _ in range(self._size.bit_length() - 1):
-            node = np.unique(node // 2)
+            node = node // 2  # a parent listed twice is summed twice, to the same value
             self._tree[node] = self._tree[2 * node] + self._tree[2 * node + 1]
 
     def find(self, mass: np.ndarray) -> np.ndarray:

@@ -66,14 +66,4 @@ class ChunkRecorder:
 
 def insert_chunk(replay, chunk: dict[str, np.ndarray]) -> int:
     """Write a :meth:`ChunkRecorder.take` chunk into ``replay``; returns the frames written."""
-    hidden = chunk.get("hidden")
-    for j in range(len(chunk["action"])):
-        h = None if hidden is None else hidden[j]
-        stream = int(chunk["stream"][j])
-        if chunk["action"][j] < 0:
-            replay.add_last(chunk["obs"][j], h, stream=stream)
-        else:
-            replay.add(chunk["obs"][j], int(chunk["action"][j]), float(chunk["reward"][j]),
-                       bool(chunk["terminated"][j]), bool(chunk["truncated"][j]),
-                       bool(chunk["episode_start"][j]), h, stream=stream)  # fmt: skip
-    return len(chunk["action"])
+    return replay.add_chunk(chunk)

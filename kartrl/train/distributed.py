@@ -110,31 +110,54 @@ class ActorWorker:
 
 
 class _Actors:
-    """The Ray actor handles, their work in flight and the weights each has."""
+    """The Ray actor handles, their calls in flight and the weights each was sent.
+
+    Each actor gets up to :attr:`DEPTH` calls at once, so it starts its next chunk while the
+    learner takes in the last one.
+    """
+
+    DEPTH = 2
 
     def __init__(self, cfg: Config, epoch: int):
         self.cfg, self.epoch, self.restarts = cfg, epoch, 0
         self.remote = ray.remote(num_cpus=1, max_restarts=0)(ActorWorker)
-        self.handles = [self._start(k) for k in range(cfg.run.actors)]
-        self.pending: dict[Any, int] = {}
-        self.idle = set(range(cfg.run.actors))
-        self.version = [-1] * cfg.run.actors
+        k = cfg.run.actors
+        self.handles = [self._start(i) for i in range(k)]
+        self.generation = [0] * k
+        self.pending: dict[Any, tuple[int, int]] = {}  # call -> (actor, its generation)
+        self.inflight = [0] * k
+        self.version = [-1] * k
 
     def _start(self, k: int):
         seed = actor_seed(self.cfg.run.seed, k, self.epoch + self.restarts)
         return self.remote.remote(self.cfg.to_dict(), k, seed)
 
+    def free(self) -> list[int]:
+        """Actors that can take another call."""
+        return [k for k, n in enumerate(self.inflight) if n < self.DEPTH]
+
     def launch(self, k: int, weights_ref, version: int, env_step: int) -> None:
         sent = weights_ref if self.version[k] != version else None
         ref = self.handles[k].run.remote(sent, self.cfg.run.chunk_steps, env_step)
-        self.pending[ref] = k
+        self.pending[ref] = (k, self.generation[k])
+        self.inflight[k] += 1
         self.version[k] = version
-        self.idle.discard(k)
+
+    def done(self, ref) -> tuple[int, bool]:
+        """``(actor, current)`` of a finished call; ``current`` is false for a call to an
+        actor that has since been restarted."""
+        k, generation = self.pending.pop(ref)
+        current = generation == self.generation[k]
+        if current:
+            self.inflight[k] -= 1
+        return k, current
 
     def restart(self, k: int) -> None:
         ray.kill(self.handles[k], no_restart=True)
         self.restarts += 1
+        self.generation[k] += 1
         self.handles[k] = self._start(k)
+        self.inflight[k] = 0
         self.version[k] = -1
 
     def pids(self) -> list[int]:
@@ -196,12 +219,12 @@ def train_distributed(
     actors = _Actors(cfg, epoch=steps)
     report.message(f"actor processes: {actors.pids()}")
     version, weights = 0, _publish(learner)
-    slack = r.actors * r.num_envs * r.chunk_steps
+    slack = actors.DEPTH * r.actors * r.num_envs * r.chunk_steps  # frames that may be in flight
     stopped = False
     report.message(f"{r.actors} actors x {r.num_envs} envs on Ray; replay ratio {ratio.ratio:g}")
     try:
         while steps < r.total_steps:
-            for k in sorted(actors.idle):
+            for k in actors.free():
                 learner_behind = replay.num_sequences and not ratio.may_insert(
                     replay.inserted, learner.updates, slack
                 )
@@ -216,8 +239,9 @@ def train_distributed(
             ready, _ = ray.wait(list(actors.pending), num_returns=1, timeout=timeout) \
                 if actors.pending else ([], [])  # fmt: skip
             for ref in ready:
-                k = actors.pending.pop(ref)
-                actors.idle.add(k)
+                k, current = actors.done(ref)
+                if not current:  # a call to the actor before its restart: its envs started anew
+                    continue
                 try:
                     out = ray.get(ref)
                 except RayActorError:
