@@ -134,6 +134,14 @@ class LivePanel(Progress):
             "steps/s", f"{sps:,.0f} · {float(f.get('updates_per_s', 0.0)):,.1f} upd/s",
             "ETA", _eta(eta),
         )  # fmt: skip
+        ratio = float(f.get("replay_ratio", float("nan")))
+        actors = int(f.get("actors", 0))
+        grid.add_row(
+            "acting", (f"{actors} actors, " if actors else "in-process, ")
+            + f"{int(f.get('envs', 1))} envs",
+            "replay", f"{int(f.get('replay_frames', 0)):,} frames",
+            "ratio", "—" if ratio != ratio else f"{ratio:.2f} sampled/frame",
+        )  # fmt: skip
         bar = ProgressBar(total=max(1, self.total), completed=step, width=60)
         bar_row = Table.grid()
         bar_row.add_row(bar)  # a grid row ends its line; a bare bar would run into the notes

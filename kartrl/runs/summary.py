@@ -119,7 +119,21 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "latest_checkpoint": latest.name if latest else None,
         "best_checkpoint": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
+        **_throughput(store.read_table("throughput"), cfg),
         "config": cfg.to_dict(),
+    }
+
+
+def _throughput(table: dict[str, np.ndarray], cfg) -> dict[str, Any]:
+    """Actors, envs, and the run's speed from its ``throughput`` rows: env steps/s and
+    updates/s (medians over the rows) and the replay ratio it had (the last row's)."""
+    rows = len(table.get("step", ()))
+    return {
+        "actors": cfg.run.actors,
+        "envs": cfg.run.num_envs * max(1, cfg.run.actors),
+        "env_steps_per_s": _number(np.median(table["env_steps_per_s"])) if rows else None,
+        "updates_per_s": _number(np.median(table["updates_per_s"])) if rows else None,
+        "replay_ratio": _number(table["replay_ratio"][-1]) if rows else None,
     }
 
 
