@@ -97,6 +97,26 @@ def test_a_second_trainer_is_refused_and_a_killed_ones_lock_is_taken_over(tmp_pa
     assert RunLock(run).holder() == {}  # released at the end
 
 
+def test_sigterm_saves_and_stops_like_ctrl_c(tmp_path):
+    """A batch scheduler's SIGTERM: the trainer writes a checkpoint at the step it stopped at,
+    exits 0 and the run resumes from there."""
+    import signal
+
+    run = tmp_path / "run"
+    trainer = start_trainer("--preset", "tiny", "--steps", "1000000", "--checkpoint-every",
+                            "100", "--run-dir", str(run))  # fmt: skip
+    try:
+        wait_for(lambda: (run / "checkpoints" / "latest").is_file(), trainer)
+        trainer.send_signal(signal.SIGTERM)
+        assert trainer.wait(timeout=60) == 0
+    finally:
+        if trainer.poll() is None:
+            kill9(trainer)
+    stopped = RunStore.open(run).progress()
+    assert 100 <= stopped < 1_000_000
+    assert f"resumed from step_{stopped:08d}.h5" in resume(run, stopped + 20)
+
+
 # --- damaged pairs --------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def straight_180(tmp_path_factory):

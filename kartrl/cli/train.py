@@ -213,7 +213,8 @@ def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
 
 def _train_in_terminal(start, tensorboard: bool = False):
     """Run training with the live panel (and, with ``tensorboard``, TensorBoard scalars in
-    RUN/tb/); the first Ctrl-C asks the loop to save and stop."""
+    RUN/tb/); the first Ctrl-C (or SIGTERM, as a batch scheduler sends) asks the loop to save
+    and stop, a second stops at once."""
     from kartrl.console import LivePanel  # lazy: CLI start-up
     from kartrl.envs.factory import make_env_factory  # lazy: CLI start-up
     from kartrl.progress import Fanout  # lazy: CLI start-up
@@ -229,7 +230,7 @@ def _train_in_terminal(start, tensorboard: bool = False):
         stop.set()
 
     cfg = start.cfg
-    previous = signal.signal(signal.SIGINT, on_sigint)
+    previous = {sig: signal.signal(sig, on_sigint) for sig in (signal.SIGINT, signal.SIGTERM)}
     title = f"kartrl train · {run_label(cfg)} · {cfg.preset} · {start.folder}"
     progress, writer = LivePanel(console, title), None
     try:
@@ -240,7 +241,8 @@ def _train_in_terminal(start, tensorboard: bool = False):
         return run_training(cfg, make_env_factory(cfg), progress=progress, run=start.store,
                             stop=stop, resume=start.resume)  # fmt: skip
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         if writer is not None:
             writer.finish()  # a no-op after the loop's own finish
         start.close()
