@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from kartrl.config import ModelConfig, preset
-from kartrl.model import DRQN, HEADS, Head, conv_shapes
+from kartrl.model import DRQN, HEADS, Head, build_model, conv_shapes
 from kartrl.runs import load_checkpoint
 
 PAPER = (32, 64, 128, 256)
@@ -256,3 +256,30 @@ def test_model_and_replay_import_without_the_config():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
     )
     assert out.stdout.strip() == "[]"
+
+
+def test_a_frame_stack_sees_the_frames_before_each_step_and_carries_them_on():
+    """frame_stack = 3: conv1 takes 3 channels; a sequence stepped one frame at a time with the
+    state gives the Q values of the whole sequence at once, and the frames before the first
+    come from the state."""
+    from kartrl.config import build_config
+
+    cfg = build_config("tiny", ["model.frame_stack=3", "model.recurrent=false"])
+    model = build_model(cfg.obs_shape, 4, cfg.model).eval()
+    assert model.conv1.conv.in_channels == 3
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randint(0, 256, (2, 7, *cfg.obs_shape), dtype=torch.uint8, generator=gen)
+    whole, after = model(obs)
+    state, steps = model.initial_state(2), []
+    for t in range(7):
+        q, state = model.step(obs[:, t], state)
+        steps.append(q)
+    assert torch.allclose(torch.stack(steps, 1), whole, atol=1e-6)
+    assert torch.equal(state[2], obs[:, -2:].unsqueeze(0)) and torch.equal(after[2], state[2])
+    # the stack matters: the same last frame after other frames gives other Q values
+    other = obs.clone()
+    other[:, :-1] = 0
+    assert not torch.allclose(model(other)[0][:, -1], whole[:, -1])
+    loss = model(obs)[0].sum()
+    loss.backward()
+    assert model.conv1.conv.weight.grad is not None

@@ -238,3 +238,22 @@ def test_three_envs_resume_exactly_from_a_checkpoint(tmp_path):
     ta, tb = RunStore.open(straight), RunStore.open(resumed)
     for table, column in (("episodes", "reward"), ("episodes", "env"), ("updates", "loss")):
         assert np.array_equal(ta.read_table(table)[column], tb.read_table(table)[column])
+
+
+def test_a_frame_stack_network_trains_and_resumes_exactly(tmp_path):
+    """4 stacked frames and no memory (the study's middle arm): the loop trains it and a
+    resume mid-episode carries the past frames on."""
+    from kartrl.runs import RunStore
+
+    def cfg(total):
+        return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=70",
+                                     "model.frame_stack=3", "model.recurrent=false"])  # fmt: skip
+
+    a = train(cfg(140), make_env_factory(cfg(140)), run=RunStore.create(tmp_path / "a", cfg(140)))
+    train(cfg(70), make_env_factory(cfg(70)), run=RunStore.create(tmp_path / "b", cfg(70)))
+    store = RunStore.open(tmp_path / "b")
+    store.update_config(cfg(140))
+    b = train(cfg(140), make_env_factory(cfg(140)), run=store, resume=True)
+    assert a.updates == b.updates > 0
+    sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)

@@ -40,6 +40,7 @@ RULES: tuple[Rule, ...] = (
     Rule("env.stall_seconds", _non_negative, "need >= 0 (0: the env's own rule)"),
     Rule("model.channels", lambda c: len(c) == 4 and min(c) >= 1, "need 4 positive widths"),
     Rule("model.lstm_hidden", _positive, "need at least 1"),
+    Rule("model.frame_stack", lambda x: 1 <= x <= 8, "need 1 to 8 frames"),
     choice("model.head", HEADS),
     Rule("replay.seq_len", lambda x: x >= 2, "need at least 2 (a loss step and its target)"),
     choice("replay.priority", PRIORITIES),

@@ -112,6 +112,9 @@ class ModelConfig:
             other head of :data:`kartrl.model.heads.HEADS`.
         recurrent: ``False`` resets the LSTM state at every step (a memoryless ablation with the
             same parameters).
+        frame_stack: conv1 sees the last ``k`` frames as ``k`` input channels (with
+            ``recurrent=false``: the classic DQN frame stack instead of memory). The replay still
+            stores each frame once; the stacks are made from the sequences.
     """
 
     channels: tuple[int, int, int, int] = (16, 32, 32, 64)
@@ -120,6 +123,7 @@ class ModelConfig:
     lstm_hidden: int = 128
     head: str = "paper"
     recurrent: bool = True
+    frame_stack: int = 1
 
 
 @dataclass
@@ -314,6 +318,11 @@ class Config(SectionedConfig):
         """Raise :class:`ValueError` for an out-of-range or inconsistent setting."""
         check_rules(self, RULES)
         r = self.replay
+        if self.model.frame_stack - 1 > r.burn_in:
+            raise ValueError(
+                f"model.frame_stack={self.model.frame_stack} needs replay.burn_in >= "
+                f"{self.model.frame_stack - 1}, so every loss step's stack is inside its sequence"
+            )
         if not 0 <= r.burn_in <= r.seq_len - 2:
             raise ValueError(
                 f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "

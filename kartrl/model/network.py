@@ -84,8 +84,9 @@ KERNELS = (8, 4, 3, 3)
 STRIDES = (4, 4, 1, 1)
 PADDINGS = (0, 0, 1, 1)
 
-LSTMState = tuple[torch.Tensor, torch.Tensor]
-"""``(h, c)``, each of shape ``(1, B, hidden)``."""
+LSTMState = tuple[torch.Tensor, ...]
+"""``(h, c)``, each of shape ``(1, B, hidden)``; with ``frame_stack = k > 1`` also the last
+``k - 1`` frames, ``(1, B, k - 1, H, W)`` uint8. The batch is on dimension 1 of every part."""
 
 
 @dataclass(frozen=True)
@@ -172,7 +173,8 @@ class DRQN(nn.Module):
         self.n_actions = n_actions
         self.cfg = cfg
         self.shapes = conv_shapes(self.obs_shape, cfg.channels, cfg.pool)
-        c_in = 1
+        self.stack = int(getattr(cfg, "frame_stack", 1))
+        c_in = self.stack
         for i, shape in enumerate(self.shapes):
             block = ConvBlock(
                 c_in, shape.conv[0], KERNELS[i], STRIDES[i], PADDINGS[i], cfg.batch_norm,
@@ -195,18 +197,41 @@ class DRQN(nn.Module):
         return [self.conv1, self.conv2, self.conv3, self.conv4]
 
     def initial_state(self, batch_size: int = 1, device: torch.device | str | None = None):
-        """Zero LSTM state ``(h, c)`` for ``batch_size`` sequences."""
+        """Zero state for ``batch_size`` sequences: the LSTM's ``(h, c)``, and with
+        ``frame_stack = k > 1`` the ``k - 1`` frames before the first (zeros, uint8,
+        ``(1, B, k - 1, H, W)``). Every part has the batch on dimension 1."""
         device = device if device is not None else next(self.parameters()).device
         zeros = torch.zeros(1, batch_size, self.hidden, device=device)
-        return zeros, zeros.clone()
+        if self.stack == 1:
+            return zeros, zeros.clone()
+        past = torch.zeros(1, batch_size, self.stack - 1, *self.obs_shape, dtype=torch.uint8,
+                           device=device)  # fmt: skip
+        return zeros, zeros.clone(), past
 
     def features(self, frames: torch.Tensor) -> torch.Tensor:
-        """Flattened conv features of ``(N, H, W)`` frames: ``(N, feature_dim)``."""
+        """Flattened conv features of ``(N, H, W)`` frames, or ``(N, k, H, W)`` stacks of them:
+        ``(N, feature_dim)``."""
         x = frames.to(torch.float32).div_(255.0) if frames.dtype == torch.uint8 else frames.float()
-        x = x.unsqueeze(1)
+        if x.dim() == 3:
+            x = x.unsqueeze(1)
         for block in self.conv_blocks:
             x = block(x)
         return x.flatten(1)
+
+    def _stacked(self, obs: torch.Tensor, state) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, T, k, H, W)``: each step with the ``k - 1`` frames before it (from ``state``
+        before the first, zeros without one), and the last ``k - 1`` frames to carry on; the
+        plain ``(B, T, H, W)`` and ``None`` without frame stacking."""
+        if self.stack == 1:
+            return obs, None
+        b, t = obs.shape[:2]
+        if state is not None and len(state) > 2:
+            past = state[2][0].to(obs.dtype)
+        else:
+            past = obs.new_zeros((b, self.stack - 1, *obs.shape[2:]))
+        seq = torch.cat([past, obs], dim=1)
+        stacked = torch.stack([seq[:, j : j + t] for j in range(self.stack)], dim=2)
+        return stacked, seq[:, -(self.stack - 1) :]
 
     def forward(
         self, obs: torch.Tensor, state: LSTMState | None = None, burn_in: int = 0
@@ -230,21 +255,26 @@ class DRQN(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, LSTMState]:
         """Conv features ``(B, T, F)``, LSTM outputs ``(B, T, hidden)`` and the state after."""
         b, t = obs.shape[:2]
-        feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
-        if state is None:
-            state = self.initial_state(b, obs.device)
+        stacked, past = self._stacked(obs, state)
+        feats = self.features(stacked.reshape(b * t, *stacked.shape[2:])).view(b, t, -1)
+        state = self.initial_state(b, obs.device)[:2] if state is None else state[:2]
+        out, state = self._lstm(feats, state, burn_in)
+        if past is not None:
+            state = (*state, past.to(torch.uint8).unsqueeze(0))
+        return feats, out, state
+
+    def _lstm(self, feats: torch.Tensor, state, burn_in: int) -> tuple[torch.Tensor, tuple]:
+        b, t = feats.shape[:2]
         if not self.cfg.recurrent:
             out, _ = self.lstm(feats.reshape(b * t, 1, -1))
-            out = out.view(b, t, -1)
-        elif burn_in > 0:
+            return out.view(b, t, -1), state
+        if burn_in > 0:
             with torch.no_grad():
                 warm, state = self.lstm(feats[:, :burn_in].detach(), state)
             state = (state[0].detach(), state[1].detach())
             rest, state = self.lstm(feats[:, burn_in:], state)
-            out = torch.cat([warm, rest], dim=1)
-        else:
-            out, state = self.lstm(feats, state)
-        return feats, out, state
+            return torch.cat([warm, rest], dim=1), state
+        return self.lstm(feats, state)
 
     def head_parts(
         self, obs: torch.Tensor, state: LSTMState | None = None
@@ -258,9 +288,9 @@ class DRQN(nn.Module):
         if not self.head.factors:
             raise ValueError(f"head_parts needs a head with Q = V * A, not {self.cfg.head!r}")
         b, t = obs.shape[:2]
-        feats = self.features(obs.reshape(b * t, *obs.shape[2:])).view(b, t, -1)
-        if state is None:
-            state = self.initial_state(b, obs.device)
+        stacked, _ = self._stacked(obs, state)
+        feats = self.features(stacked.reshape(b * t, *stacked.shape[2:])).view(b, t, -1)
+        state = self.initial_state(b, obs.device)[:2] if state is None else state[:2]
         out, _ = self.lstm(feats, state)
         parts = self.head.parts(out, feats)
         return tuple(parts[name] for name in self.head.factors)
@@ -290,8 +320,8 @@ class DRQN(nn.Module):
         if frame.dim() == 2:
             frame = frame.unsqueeze(0)
         q, state = self.forward(frame.unsqueeze(1), state)
-        if not self.cfg.recurrent:
-            state = self.initial_state(frame.shape[0], frame.device)
+        if not self.cfg.recurrent:  # forget the LSTM's state; a frame stack carries on
+            state = (*self.initial_state(frame.shape[0], frame.device)[:2], *state[2:])
         return q[:, 0], state
 
 

@@ -155,7 +155,7 @@ class Actor:
     def _hidden(self, i: int) -> np.ndarray | None:
         if self.replay is None or not self.replay.stores_state:
             return None
-        h, c = self.state
+        h, c = self.state[:2]
         return torch.stack([h[0, i], c[0, i]]).cpu().numpy()
 
     def step(self, epsilon: float | Sequence[float], step: int = 0) -> StepResult:
@@ -205,9 +205,8 @@ class Actor:
                         hidden, stream=self.streams[i])  # fmt: skip
 
     def _new_episode(self, i: int) -> None:
-        h, c = self.state
-        h[:, i] = 0
-        c[:, i] = 0
+        for part in self.state:  # the LSTM's (h, c), and a frame stack's past frames
+            part[:, i] = 0
         self.episode_start[i] = True
         self._ep_reward[i] = 0.0
         self._ep_length[i] = 0
@@ -219,14 +218,14 @@ class Actor:
         JSON-able. Envs that cannot be frozen start a new episode on resume."""
         if self.obs is None:
             return {"in_episode": [False] * self.n, "env": [None] * self.n}
-        h, c = self.state
         envs = [get_env_state(env) for env in self.envs.envs]
+        parts = {name: part.detach().cpu().numpy()
+                 for name, part in zip(("h", "c", "past"), self.state, strict=False)}  # fmt: skip
         return {
             "in_episode": [state is not None for state in envs],
             "env": envs,
             "obs": self.obs.copy(),
-            "h": h.detach().cpu().numpy(),
-            "c": c.detach().cpu().numpy(),
+            **parts,
             "episode_start": self.episode_start.tolist(),
             "ep_reward": self._ep_reward.tolist(),
             "ep_length": self._ep_length.tolist(),
@@ -242,7 +241,6 @@ class Actor:
         self.reset()
         for rng, saved in zip(self.rngs, state.get("rngs", []), strict=False):
             rng.bit_generator.state = saved
-        h, c = self.state
         for i, (env, inside) in enumerate(zip(self.envs.envs, state["in_episode"], strict=True)):
             if state["env"][i] is not None:
                 set_env_state(env, state["env"][i])
@@ -251,8 +249,8 @@ class Actor:
                 self.obs[i] = as_frame(obs, self.obs_shape)
                 continue
             self.obs[i] = as_frame(state["obs"][i], self.obs_shape)
-            h[:, i] = torch.as_tensor(state["h"][:, i])
-            c[:, i] = torch.as_tensor(state["c"][:, i])
+            for name, part in zip(("h", "c", "past"), self.state, strict=False):
+                part[:, i] = torch.as_tensor(state[name][:, i])
             self.episode_start[i] = bool(state["episode_start"][i])
             self._ep_reward[i] = float(state["ep_reward"][i])
             self._ep_length[i] = int(state["ep_length"][i])

@@ -131,6 +131,12 @@ def make_report(
     ckpt = None
     if deconv or streams:
         ckpt = load_checkpoint(find_checkpoint(checkpoint))
+        if deconv and ckpt.config.model.frame_stack > 1:
+            raise KartrlError(
+                f"{ckpt.path}: the deconvolution pictures are drawn for networks that see one "
+                f"frame; this one stacks {ckpt.config.model.frame_stack} (--streams and --run "
+                "still work)"
+            )
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
