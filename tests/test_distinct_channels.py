@@ -20,12 +20,7 @@ from kartrl.visualize.sheet import analyse_layer
 runner = CliRunner()
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def pairs(correlations: np.ndarray) -> np.ndarray:

@@ -32,13 +32,7 @@ from kartrl.visualize.streams import key_moments
 runner = CliRunner()
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny convolutions run much faster on one thread, above all beside a training run."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 # --- deconvolution -------------------------------------------------------------------------
