@@ -5,15 +5,15 @@ and the learner writes it there, in the same order.
 (:class:`kartrl.train.actor.Actor`) writes to it as it would to a
 :class:`~kartrl.replay.SequenceReplay`; :meth:`ChunkRecorder.take` packs what it got into a few
 numpy arrays, which Ray's object store moves without pickling each frame, and
-:func:`insert_chunk` replays them into the learner's replay. Each env keeps its own stream, so a
-chunk's steps are in order per stream whatever the interleaving.
+:meth:`kartrl.replay.SequenceReplay.add_chunk` writes them into the learner's replay. Each env
+keeps its own stream, so a chunk's steps are in order per stream whatever the interleaving.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ChunkRecorder", "insert_chunk"]
+__all__ = ["ChunkRecorder"]
 
 
 class ChunkRecorder:
@@ -63,7 +63,3 @@ class ChunkRecorder:
             chunk["hidden"] = np.stack([r[6] for r in rows]) if n else np.zeros((0, 2, 0))
         return chunk
 
-
-def insert_chunk(replay, chunk: dict[str, np.ndarray]) -> int:
-    """Write a :meth:`ChunkRecorder.take` chunk into ``replay``; returns the frames written."""
-    return replay.add_chunk(chunk)

@@ -48,7 +48,7 @@ from kartrl.progress import Progress, StopFlag, should_stop
 from kartrl.runs import RunStore
 from kartrl.runs.store import ResumePoint
 from kartrl.train.actor import Actor, make_vector_env
-from kartrl.train.chunks import ChunkRecorder, insert_chunk
+from kartrl.train.chunks import ChunkRecorder
 from kartrl.train.keeper import TrainResult, discrete_actions
 from kartrl.train.learner import Learner
 from kartrl.train.schedules import Exploration
@@ -252,7 +252,7 @@ def train_distributed(
                                    "episodes in progress dropped; actor processes: "
                                    f"{actors.pids()}")  # fmt: skip
                     continue
-                insert_chunk(replay, out["chunk"])
+                replay.add_chunk(out["chunk"])
                 before, steps = steps, steps + out["steps"]
                 for row in out["rows"]:
                     learner.on_episode_end()
