@@ -1,0 +1,138 @@
+"""How a training recipe did, run by run: time to a driver, and best against final.
+
+For each run folder given (e.g. every seed of a recipe on every track):
+
+* the first finished training race: its episode, env step, and wall minutes at the run's own
+  median speed (``run.h5/throughput``; the runs of one report then compare whatever else the
+  machine was doing);
+* the first checkpoint whose greedy evaluation (the loop's own, seeds 1000+) finished every
+  race: its step and wall minutes;
+* the best checkpoint (``checkpoints/best``) and the final one, each raced ``--races`` times
+  from seeds 0-9 (the paper's protocol; no choice ever saw these seeds): races finished and
+  mean race time, and how far the final is from the best (``final/best - 1`` of the race time).
+
+It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
+``docs/training.md`` quotes).
+
+    python benchmarks/recipe_report.py /work/runs/c1-farm-s* --races 10 --json farm.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from kartrl.evaluate.agents import DRQNAgent
+from kartrl.evaluate.protocol import race
+from kartrl.machine import threads_used, use_threads
+from kartrl.runs import RunStore, load_checkpoint
+from kartrl.train.validation import is_loop_row
+
+
+def _minutes(step: float | None, speed: float | None) -> float | None:
+    if step is None or not speed:
+        return None
+    return round(step / speed / 60, 1)
+
+
+def first_finish(store: RunStore) -> dict:
+    episodes = store.read_table("episodes")
+    done = np.flatnonzero(episodes["finished"])
+    if not len(done):
+        return {"episode": None, "step": None}
+    i = int(done[0])
+    return {"episode": i + 1, "step": int(episodes["step"][i])}
+
+
+def first_clean_checkpoint(store: RunStore) -> dict:
+    """The first checkpoint whose loop evaluation finished every race."""
+    cfg = store.config
+    table = store.read_table("evaluations")
+    for i in range(len(table["step"])):
+        row = {k: v[i] for k, v in table.items()}
+        if is_loop_row(row, cfg.run.eval_episodes, cfg.run.eval_seed) and row["dnf"] == 0:
+            return {"step": int(row["step"]), "races": int(row["episodes"])}
+    return {"step": None, "races": cfg.run.eval_episodes}
+
+
+def race_checkpoint(path: Path, track: str, races: int) -> dict:
+    summary = race(DRQNAgent.load(path), track, episodes=races, seed=0)
+    return {
+        "checkpoint": path.name,
+        "step": load_checkpoint(path).step,
+        "finished": len(summary.finished_times),
+        "mean_race_time": None if summary.mean_time is None else round(summary.mean_time, 2),
+    }
+
+
+def report(folder: Path, races: int) -> dict:
+    store = RunStore.open(folder)
+    cfg = store.config
+    throughput = store.read_table("throughput")
+    speed = float(np.median(throughput["env_steps_per_s"])) if len(throughput["step"]) else None
+    first = first_finish(store)
+    clean = first_clean_checkpoint(store)
+    out = {
+        "run": str(folder),
+        "track": cfg.env.track,
+        "seed": cfg.run.seed,
+        "steps": store.progress(),
+        "env_steps_per_s": None if speed is None else round(speed, 1),
+        "first_finish_episode": first["episode"],
+        "first_finish_step": first["step"],
+        "first_finish_minutes": _minutes(first["step"], speed),
+        "first_clean_checkpoint_step": clean["step"],
+        "first_clean_checkpoint_minutes": _minutes(clean["step"], speed),
+        "clean_races": clean["races"],
+    }
+    best, final = store.best_checkpoint(), store.latest_checkpoint()
+    out["best"] = race_checkpoint(best, cfg.env.track, races) if best else None
+    out["final"] = race_checkpoint(final, cfg.env.track, races) if final else None
+    b, f = out["best"], out["final"]
+    gap = None
+    if b and f and b["mean_race_time"] and f["mean_race_time"]:
+        gap = round(f["mean_race_time"] / b["mean_race_time"] - 1, 4)
+    out["final_vs_best_time"] = gap
+    return out
+
+
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return f"{value:,}" if isinstance(value, int) else str(value)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", nargs="+", type=Path)
+    parser.add_argument("--races", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", type=Path, default=None, help="write every figure here")
+    args = parser.parse_args()
+    use_threads(args.threads)
+    rows = [report(folder, args.races) for folder in args.runs]
+    head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
+            "best", "final", "final/best-1")  # fmt: skip
+    print(" | ".join(head))
+    for r in rows:
+        b, f = r["best"] or {}, r["final"] or {}
+        cells = (Path(r["run"]).name, r["first_finish_episode"], r["first_finish_step"],
+                 r["first_finish_minutes"], r["first_clean_checkpoint_step"],
+                 r["first_clean_checkpoint_minutes"],
+                 f"{b.get('finished', '—')}/{args.races} {_cell(b.get('mean_race_time'))} s",
+                 f"{f.get('finished', '—')}/{args.races} {_cell(f.get('mean_race_time'))} s",
+                 r["final_vs_best_time"])  # fmt: skip
+        print(" | ".join(_cell(c) for c in cells))
+    print(f"threads: {threads_used()}")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
