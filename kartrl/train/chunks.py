@@ -62,4 +62,3 @@ class ChunkRecorder:
         if self.stores_state:
             chunk["hidden"] = np.stack([r[6] for r in rows]) if n else np.zeros((0, 2, 0))
         return chunk
-
