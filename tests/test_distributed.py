@@ -23,6 +23,8 @@ from kartrl.runs import RunStore, load_checkpoint
 from kartrl.train import train
 
 ray = pytest.importorskip("ray")
+from kartrl.train.distributed import _Actors  # noqa: E402 (needs ray)
+
 runner = CliRunner()
 
 
@@ -74,6 +76,29 @@ def test_two_actors_one_killed_mid_run_and_the_replay_ratio_held(cluster, tmp_pa
     assert throughput["replay_ratio"][-1] == pytest.approx(2.0, rel=0.10)
     assert throughput["actors"][-1] == 2 and throughput["envs"][-1] == 4
     assert load_checkpoint(tmp_path / "run").counters["updates"] == result.updates
+
+
+def test_an_actors_results_are_taken_in_call_order(cluster):
+    """Only an actor's oldest call is waited on, so its chunks reach the replay in the order its
+    envs made them, even when a later call's result is ready first on Ray's side."""
+    actors = _Actors(tiny(), epoch=0)
+    try:
+        weights = ray.put(None)
+        actors.launch(0, weights, 0, 0)
+        actors.launch(0, weights, 0, 0)
+        first, second = actors.calls[0]
+        assert actors.free() == [1]
+        ray.wait([second], timeout=60)  # both are done now; the second must still wait
+        assert list(actors.oldest()) == [first]
+        actors.done(0)
+        assert list(actors.oldest()) == [second]
+        a, b = ray.get([first, second])
+        assert a["chunk"]["episode_start"][:2].all()  # the first call began the episodes
+        assert not b["chunk"]["episode_start"][:2].any()
+        actors.restart(0)
+        assert actors.oldest() == {} and actors.free() == [0, 1]
+    finally:
+        actors.close()
 
 
 def test_a_ray_run_resumes_after_kill_9_of_the_learner(cluster, tmp_path):

@@ -33,6 +33,7 @@ set (``kartrl train --address``), an existing cluster is joined.
 from __future__ import annotations
 
 import os
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -113,7 +114,9 @@ class _Actors:
     """The Ray actor handles, their calls in flight and the weights each was sent.
 
     Each actor gets up to :attr:`DEPTH` calls at once, so it starts its next chunk while the
-    learner takes in the last one.
+    learner takes in the last one. An actor's results are taken in the order its calls were
+    made (only the oldest call of each actor is waited on): a stream's frames must reach the
+    replay in order, and Ray does not promise that results become ready in call order.
     """
 
     DEPTH = 2
@@ -123,9 +126,7 @@ class _Actors:
         self.remote = ray.remote(num_cpus=1, max_restarts=0)(ActorWorker)
         k = cfg.run.actors
         self.handles = [self._start(i) for i in range(k)]
-        self.generation = [0] * k
-        self.pending: dict[Any, tuple[int, int]] = {}  # call -> (actor, its generation)
-        self.inflight = [0] * k
+        self.calls: list[deque] = [deque() for _ in range(k)]  # per actor, oldest first
         self.version = [-1] * k
 
     def _start(self, k: int):
@@ -134,30 +135,27 @@ class _Actors:
 
     def free(self) -> list[int]:
         """Actors that can take another call."""
-        return [k for k, n in enumerate(self.inflight) if n < self.DEPTH]
+        return [k for k, calls in enumerate(self.calls) if len(calls) < self.DEPTH]
 
     def launch(self, k: int, weights_ref, version: int, env_step: int) -> None:
         sent = weights_ref if self.version[k] != version else None
-        ref = self.handles[k].run.remote(sent, self.cfg.run.chunk_steps, env_step)
-        self.pending[ref] = (k, self.generation[k])
-        self.inflight[k] += 1
+        self.calls[k].append(self.handles[k].run.remote(sent, self.cfg.run.chunk_steps, env_step))
         self.version[k] = version
 
-    def done(self, ref) -> tuple[int, bool]:
-        """``(actor, current)`` of a finished call; ``current`` is false for a call to an
-        actor that has since been restarted."""
-        k, generation = self.pending.pop(ref)
-        current = generation == self.generation[k]
-        if current:
-            self.inflight[k] -= 1
-        return k, current
+    def oldest(self) -> dict[Any, int]:
+        """The oldest call in flight of each actor, and whose it is."""
+        return {calls[0]: k for k, calls in enumerate(self.calls) if calls}
+
+    def done(self, k: int) -> None:
+        """Actor ``k``'s oldest call has been taken in."""
+        self.calls[k].popleft()
 
     def restart(self, k: int) -> None:
+        """Start actor ``k`` anew; its calls in flight are forgotten (they died with it)."""
         ray.kill(self.handles[k], no_restart=True)
         self.restarts += 1
-        self.generation[k] += 1
         self.handles[k] = self._start(k)
-        self.inflight[k] = 0
+        self.calls[k].clear()
         self.version[k] = -1
 
     def pids(self) -> list[int]:
@@ -236,12 +234,12 @@ def train_distributed(
                 if learner.updates % lr.weight_sync_every == 0:
                     version, weights = version + 1, _publish(learner)
             timeout = 0 if due else 1.0
-            ready, _ = ray.wait(list(actors.pending), num_returns=1, timeout=timeout) \
-                if actors.pending else ([], [])  # fmt: skip
+            oldest = actors.oldest()
+            ready, _ = ray.wait(list(oldest), num_returns=1, timeout=timeout) \
+                if oldest else ([], [])  # fmt: skip
             for ref in ready:
-                k, current = actors.done(ref)
-                if not current:  # a call to the actor before its restart: its envs started anew
-                    continue
+                k = oldest[ref]
+                actors.done(k)
                 try:
                     out = ray.get(ref)
                 except RayActorError:
