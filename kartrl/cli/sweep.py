@@ -94,9 +94,15 @@ def sweep(
     summary = ", ".join(f"{n} {action}" for action, n in counts.items())
     console.print(f"{len(result.runs)} runs: {summary}; {done} complete", highlight=False)
     if result.stopped or not result.complete:
-        console.print(f"go on: kartrl sweep {folder} (the same options, or none)", highlight=False)
+        console.print(
+            f"go on: kartrl sweep {folder} (the same options, or none)",
+            highlight=False,
+            soft_wrap=True,
+        )
     if done:
-        console.print(f"compare the arms: kartrl runs compare {folder}", highlight=False)
+        console.print(
+            f"compare the arms: kartrl runs compare {folder}", highlight=False, soft_wrap=True
+        )
     if result.failed:
         raise typer.Exit(code=1)
 

@@ -172,17 +172,23 @@ def train(
         f"{result.updates:,} updates; checkpoint {result.checkpoint}"
     )
     if result.stopped:
-        console.print(f"continue it: kartrl train --resume {folder}")
+        console.print(f"continue it: kartrl train --resume {folder}", soft_wrap=True)
     best = store.best_checkpoint()
     target = f"{folder}/checkpoints/best" if best is not None else str(folder)
     if best is not None:
         console.print(f"best by its greedy evaluations: {best.name}")
     if env_kind(start.cfg.env.kind).tracks:
-        console.print(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
+        console.print(
+            f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}",
+            soft_wrap=True,
+        )
     else:
-        console.print(f"evaluate it: kartrl eval --checkpoint {target}")
+        console.print(f"evaluate it: kartrl eval --checkpoint {target}", soft_wrap=True)
     if tensorboard:
-        console.print(f"watch it: tensorboard --logdir {folder.parent}  (scalars in {folder}/tb)")
+        console.print(
+            f"watch it: tensorboard --logdir {folder.parent}  (scalars in {folder}/tb)",
+            soft_wrap=True,
+        )
 
 
 def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
@@ -208,7 +214,7 @@ def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
         return
     console.print(f"model {result.model_path} (round {result.selected_round})")
     console.print(f"race it: kartrl race --agent supervised --track {track} "
-                  f"--checkpoint {result.model_path}")  # fmt: skip
+                  f"--checkpoint {result.model_path}", soft_wrap=True)  # fmt: skip
 
 
 def _train_in_terminal(start, tensorboard: bool = False):
