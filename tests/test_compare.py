@@ -9,7 +9,9 @@ import math
 
 import h5py
 import pytest
+from typer.testing import CliRunner
 
+from kartrl.cli import app
 from kartrl.config import LEGACY, Config, build_config
 from kartrl.runs import RunStore
 from kartrl.runs.atomic import atomic_h5
@@ -239,3 +241,30 @@ def test_runs_with_nothing_yet_are_left_out_with_a_note(tmp_path):
     cmp = compare_runs([tmp_path])
     assert [a.seeds for a in cmp.arms] == [[1]]
     assert any("fresh has no episodes" in n for n in cmp.notes)
+
+
+def test_a_budget_cuts_longer_runs_and_joins_them_with_shorter_ones(runs, tmp_path):
+    a = run_metrics(runs / "a", budget=500)
+    assert (a.total_steps, a.steps, a.episodes, a.first_finish_step) == (500, 500, 4, 375)
+    # evaluations at 250 and 500 only: 250 * (0 + 0.125) / 500
+    assert a.auc == pytest.approx(0.0625)
+    assert (a.final_finish_rate, a.final_race_time) == (0.25, 60.0)
+    c = run_metrics(runs / "c", budget=500)
+    assert (c.steps_to_first_finish, c.episodes_to_first_finish) == (500, 4)  # censored at it
+    assert run_metrics(runs / "a", budget=5000).total_steps == TOTAL  # a shorter run keeps its own
+
+    sets = ["run.total_steps=500", "run.eval_episodes=4", "model.head=plain", "run.seed=3"]
+    short = make_run(tmp_path / "short", build_config("tiny", sets), 250, (0.5, 1.0, 1.0, 1.0))
+    assert len(compare_runs([runs / "a", short]).arms) == 2  # the budgets differ
+    (arm,) = compare_runs([runs / "a", short], budget=500).arms
+    assert arm.seeds == [0, 3] and arm.row()["total_steps"] == 500
+    assert arm.estimates["final_finish_rate"].mean == pytest.approx((0.25 + 1.0) / 2)
+
+
+def test_the_cli_compares_at_a_budget(runs):
+    out = CliRunner().invoke(app, ["runs", "compare", str(runs / "a"), "--steps", "500", "--json"])
+    assert out.exit_code == 0, out.output
+    (arm,) = json.loads(out.stdout)["arms"]
+    assert arm["total_steps"] == 500 and arm["final_finish_rate_mean"] == 0.25
+    bad = CliRunner().invoke(app, ["runs", "compare", str(runs / "a"), "--steps", "0"])
+    assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1

@@ -172,15 +172,26 @@ def runs_compare(
             help="Also draw each arm's greedy-evaluation curves across seeds, with bands.",
         ),
     ] = None,
+    steps: Annotated[
+        int | None,
+        typer.Option(
+            "--steps",
+            metavar="N",
+            help="Compare every run at N env steps at most, as if N were its budget "
+            "(longer runs are cut; runs that differ only in length form one arm).",
+        ),
+    ] = None,
 ):
     """Per-arm means over seeds with 95 % bootstrap intervals: steps to the first finish, AUC."""
     if as_json and as_csv:
         raise fail("--json and --csv: choose one")
+    if steps is not None and steps < 1:
+        raise fail(f"--steps {steps}: compare at one env step at least")
     with user_errors():
         from kartrl.runs.compare import compare_runs  # lazy: CLI start-up
         from kartrl.visualize.compare import plot_comparison  # lazy: CLI start-up
 
-        comparison = compare_runs(paths)
+        comparison = compare_runs(paths, budget=steps)
         drawn = plot_comparison(comparison, plot) if plot is not None else None
     side = err_console if as_json or as_csv else console  # stdout holds only the data then
     if as_json:  # the notes are in it

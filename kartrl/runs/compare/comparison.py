@@ -121,12 +121,14 @@ def compare_runs(
     confidence: float = CONFIDENCE,
     n_resamples: int = N_RESAMPLES,
     seed: int = 0,
+    budget: int | None = None,
 ) -> Comparison:
     """Read the runs under ``paths`` (see :func:`find_compare_runs`), group them into arms and
     estimate each metric per arm (see :mod:`kartrl.runs.compare`).
 
     Runs that cannot be read, and runs with nothing recorded yet, are left out with a note;
-    incomplete runs are compared too, with a note each. ``seed`` seeds the bootstrap.
+    incomplete runs are compared too, with a note each. ``seed`` seeds the bootstrap;
+    ``budget`` compares every run at that many env steps at most (see :func:`run_metrics`).
 
     Raises:
         RunError: a path does not exist, or no run could be read.
@@ -135,7 +137,7 @@ def compare_runs(
     runs = []
     for path, arm in found:
         try:
-            metrics = run_metrics(path, arm)
+            metrics = run_metrics(path, arm, budget)
         except RunError as exc:
             notes.append(f"skipped: {exc}")
             continue

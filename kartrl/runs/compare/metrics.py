@@ -146,8 +146,14 @@ def _auc(steps: np.ndarray, rate: np.ndarray, budget: int) -> float | None:
     return min(max(area / budget, 0.0), 1.0)
 
 
-def run_metrics(path: str | Path, arm: str | None = None) -> RunMetrics:
+def run_metrics(path: str | Path, arm: str | None = None, budget: int | None = None) -> RunMetrics:
     """Read one run folder's metrics (see :mod:`kartrl.runs.compare`); ``arm`` names its arm.
+
+    ``budget`` cuts the run at that many env steps, as if it had been its ``run.total_steps``
+    (a longer run compared with shorter ones at their budget): the episodes and evaluations
+    after it are left out and the config read says ``run.total_steps`` = the budget, so runs
+    that differ only in their length fall into one arm. A run shorter than ``budget`` keeps its
+    own.
 
     Raises:
         RunError: not a readable kartrl run folder.
@@ -156,15 +162,21 @@ def run_metrics(path: str | Path, arm: str | None = None) -> RunMetrics:
     cfg = store.config
     episodes = store.read_table("episodes")
     evaluations = store.read_table("evaluations")
-    total = cfg.run.total_steps
+    total = cfg.run.total_steps if budget is None else min(cfg.run.total_steps, int(budget))
+    config = cfg.to_dict()
+    if total != cfg.run.total_steps:
+        keep = episodes["step"] <= total
+        episodes = {k: v[keep] for k, v in episodes.items()}
+        config["run"]["total_steps"] = total
     ckpt_step = store.progress()
     steps, rate, time = _loop_evaluations(evaluations, cfg.run.eval_episodes, cfg.run.eval_seed)
+    steps, rate, time = steps[steps <= total], rate[steps <= total], time[steps <= total]
     covered = max(ckpt_step, int(episodes["step"].max(initial=0)), int(steps.max(initial=0)))
     finished = np.flatnonzero(episodes["finished"].astype(bool))
     first = int(finished[0]) if finished.size else None
     return RunMetrics(
         path=Path(path),
-        config=cfg.to_dict(),
+        config=config,
         arm=arm,
         seed=cfg.run.seed,
         total_steps=total,
