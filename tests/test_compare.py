@@ -20,6 +20,7 @@ from kartrl.runs.compare import (
     bootstrap_ci,
     compare_runs,
     estimate,
+    markdown_table,
     run_metrics,
 )
 from kartrl.runs.schema import CHECKPOINT_KIND, SCHEMA_VERSION
@@ -268,3 +269,16 @@ def test_the_cli_compares_at_a_budget(runs):
     assert arm["total_steps"] == 500 and arm["final_finish_rate_mean"] == 0.25
     bad = CliRunner().invoke(app, ["runs", "compare", str(runs / "a"), "--steps", "0"])
     assert bad.exit_code == 2 and len(bad.output.strip().splitlines()) == 1
+
+
+def test_markdown_from_the_saved_json_is_the_table(runs, tmp_path):
+    cmp = compare_runs([runs])
+    saved = json.loads(json.dumps(cmp.to_dict()))  # as benchmarks/results/ keeps it
+    text = markdown_table(saved["arms"])
+    assert text == cmp.to_markdown()
+    lines = text.splitlines()
+    assert len(lines) == 2 + len(cmp.arms) and lines[0].startswith("| Arm | Seeds | Reached |")
+    plain = next(line for line in lines if "plain,learner.lr=0.00025" in line)
+    assert "| 2/3 |" in plain and "≥ 625" in plain  # the censored mean, as in the rich table
+    out = CliRunner().invoke(app, ["runs", "compare", str(runs), "--markdown"])
+    assert out.exit_code == 0 and out.stdout == text

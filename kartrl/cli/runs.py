@@ -165,6 +165,10 @@ def runs_compare(
     as_csv: Annotated[
         bool, typer.Option("--csv", metavar="", help="Print one CSV row per arm only.")
     ] = False,
+    as_markdown: Annotated[
+        bool,
+        typer.Option("--markdown", metavar="", help="Print the table as Markdown only (docs)."),
+    ] = False,
     plot: Annotated[
         str | None,
         typer.Option(
@@ -183,8 +187,8 @@ def runs_compare(
     ] = None,
 ):
     """Per-arm means over seeds with 95 % bootstrap intervals: steps to the first finish, AUC."""
-    if as_json and as_csv:
-        raise fail("--json and --csv: choose one")
+    if as_json + as_csv + as_markdown > 1:
+        raise fail("--json, --csv and --markdown: choose one")
     if steps is not None and steps < 1:
         raise fail(f"--steps {steps}: compare at one env step at least")
     with user_errors():
@@ -193,11 +197,13 @@ def runs_compare(
 
         comparison = compare_runs(paths, budget=steps)
         drawn = plot_comparison(comparison, plot) if plot is not None else None
-    side = err_console if as_json or as_csv else console  # stdout holds only the data then
+    side = err_console if as_json or as_csv or as_markdown else console  # stdout: only the data
     if as_json:  # the notes are in it
         sys.stdout.write(json.dumps(comparison.to_dict(), indent=2) + "\n")
     elif as_csv:
         sys.stdout.write(comparison.to_csv())
+    elif as_markdown:
+        sys.stdout.write(comparison.to_markdown())
     else:
         console.print(comparison.table())
     if not as_json:

@@ -17,7 +17,11 @@ from kartrl.runs.compare.metrics import RunMetrics, run_metrics
 from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate
 from kartrl.runs.errors import RunError
 
-__all__ = ["Comparison", "compare_runs"]
+__all__ = ["COLUMNS", "Comparison", "compare_runs", "markdown_table", "table_cells"]
+
+COLUMNS = ("Arm", "Seeds", "Reached", "Steps to 1st finish", "Episodes to 1st finish",
+           "Eval AUC", "Final finish rate", "Final race time (s)")  # fmt: skip
+"""The columns of the table (rich and Markdown alike)."""
 
 
 @dataclass
@@ -69,6 +73,10 @@ class Comparison:
             writer.writerow(cells)
         return buf.getvalue()
 
+    def to_markdown(self) -> str:
+        """The table as Markdown (:func:`markdown_table` of the arm rows)."""
+        return markdown_table(self.arm_rows())
+
     def table(self) -> Table:
         """A rich table: per arm, the mean and [95 % interval] of each metric."""
         pct = f"{100 * self.confidence:g} %"
@@ -83,26 +91,43 @@ class Comparison:
                 "that finished a race there (how many in brackets), — when none did."
             ),
         )
-        for col in ("Arm", "Seeds", "Reached", "Steps to 1st finish", "Episodes to 1st finish",
-                    "Eval AUC", "Final finish rate", "Final race time (s)"):  # fmt: skip
+        for col in COLUMNS:
             table.add_column(col, justify="left" if col == "Arm" else "right",
                              no_wrap=col == "Arm")  # fmt: skip
-        for arm in self.arms:
-            e = arm.estimates
-            race = _fmt(e["final_race_time"], "{:.2f}")
-            if e["final_race_time"].n:
-                race += f" ({e['final_race_time'].n})"
-            table.add_row(
-                arm.name,
-                str(arm.n),
-                f"{arm.reached}/{arm.n}",
-                _fmt(e["steps_to_first_finish"], "{:,.0f}"),
-                _fmt(e["episodes_to_first_finish"], "{:,.1f}"),
-                _fmt(e["auc"], "{:.3f}"),
-                _fmt(e["final_finish_rate"], "{:.0%}"),
-                race,
-            )
+        for row in self.arm_rows():
+            table.add_row(*table_cells(row))
         return table
+
+
+def _estimate(row: dict[str, Any], metric: str) -> Estimate:
+    return Estimate(row[f"{metric}_mean"], row[f"{metric}_low"], row[f"{metric}_high"],
+                    row[f"{metric}_n"], row.get(f"{metric}_censored", 0))  # fmt: skip
+
+
+def table_cells(row: dict[str, Any]) -> list[str]:
+    """The table's cells (:data:`COLUMNS`) of one arm row (:meth:`ArmStats.row`, or the same
+    row read back from ``kartrl runs compare --json``)."""
+    race = _estimate(row, "final_race_time")
+    race_cell = _fmt(race, "{:.2f}") + (f" ({race.n})" if race.n else "")
+    return [
+        str(row["arm"]),
+        str(row["n"]),
+        f"{row['reached']}/{row['n']}",
+        _fmt(_estimate(row, "steps_to_first_finish"), "{:,.0f}"),
+        _fmt(_estimate(row, "episodes_to_first_finish"), "{:,.1f}"),
+        _fmt(_estimate(row, "auc"), "{:.3f}"),
+        _fmt(_estimate(row, "final_finish_rate"), "{:.0%}"),
+        race_cell,
+    ]
+
+
+def markdown_table(rows: Iterable[dict[str, Any]]) -> str:
+    """A Markdown table of arm rows (as :meth:`Comparison.arm_rows` or ``--json`` gives them):
+    the same cells as the rich table."""
+    lines = ["| " + " | ".join(COLUMNS) + " |",
+             "|" + "|".join(["---"] + ["---:"] * (len(COLUMNS) - 1)) + "|"]  # fmt: skip
+    lines += ["| " + " | ".join(table_cells(row)) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
 
 
 def _fmt(e: Estimate, spec: str) -> str:
