@@ -25,8 +25,9 @@ def run_table(runs: list[dict]) -> str:
     def cell(value, spec="{}"):
         return "—" if value is None else spec.format(value)
 
-    lines = ["| Arm | Seed | Steps to 1st finish | Episodes to 1st finish | Eval AUC | Final finish rate "
-             "| Final race time (s) |", "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    header = ("Arm", "Seed", "Steps to 1st finish", "Episodes to 1st finish", "Eval AUC",
+              "Final finish rate", "Final race time (s)")  # fmt: skip
+    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     for r in runs:
         bound = "" if r["reached"] else "≥ "  # never finished: its budget, a lower bound
         lines.append(f"| {r['arm']} | {r['seed']} | {bound}{r['steps_to_first_finish']:,} "
