@@ -176,7 +176,8 @@ def compare_runs(
         if not r.complete:
             notes.append(f"{r.path}: not complete ({r.checkpoint_step:,}/{r.total_steps:,} steps)")
         if not len(r.eval_steps):
-            notes.append(f"{r.path}: no greedy evaluations (run.eval_episodes=0?): no AUC")
+            why = "not evaluated yet" if r.checkpoint_step == 0 else "run.eval_episodes=0?"
+            notes.append(f"{r.path}: no greedy evaluations ({why}): no AUC")
     arms = group_arms(runs)
     for arm in arms:
         arm.estimate(confidence, n_resamples, seed)
