@@ -39,6 +39,12 @@ interval over such values are lower bounds, shown with ``≥`` in the table and 
 A run counts as complete when its newest checkpoint (:meth:`kartrl.runs.RunStore.progress`)
 reached its budget, as ``kartrl train --resume`` counts it.
 
+A common budget
+---------------
+``compare_runs(..., budget=N)`` (``kartrl runs compare --steps N``) reads every run as if N
+had been its ``run.total_steps``: what a longer run recorded after step N is left out, and runs
+that differ only in their length form one arm.
+
 Intervals
 ---------
 The mean of each metric over an arm's runs, with a percentile bootstrap confidence interval
