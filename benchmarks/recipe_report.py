@@ -30,7 +30,7 @@ from kartrl.evaluate.agents import DRQNAgent
 from kartrl.evaluate.protocol import race
 from kartrl.machine import threads_used, use_threads
 from kartrl.runs import RunStore, load_checkpoint
-from kartrl.train.validation import is_loop_row
+from kartrl.runs.compare import RunMetrics, run_metrics
 
 
 def _minutes(step: float | None, speed: float | None) -> float | None:
@@ -39,24 +39,10 @@ def _minutes(step: float | None, speed: float | None) -> float | None:
     return round(step / speed / 60, 1)
 
 
-def first_finish(store: RunStore) -> dict:
-    episodes = store.read_table("episodes")
-    done = np.flatnonzero(episodes["finished"])
-    if not len(done):
-        return {"episode": None, "step": None}
-    i = int(done[0])
-    return {"episode": i + 1, "step": int(episodes["step"][i])}
-
-
-def first_clean_checkpoint(store: RunStore) -> dict:
-    """The first checkpoint whose loop evaluation finished every race."""
-    cfg = store.config
-    table = store.read_table("evaluations")
-    for i in range(len(table["step"])):
-        row = {k: v[i] for k, v in table.items()}
-        if is_loop_row(row, cfg.run.eval_episodes, cfg.run.eval_seed) and row["dnf"] == 0:
-            return {"step": int(row["step"]), "races": int(row["episodes"])}
-    return {"step": None, "races": cfg.run.eval_episodes}
+def first_clean_checkpoint(metrics: RunMetrics) -> int | None:
+    """The step of the first checkpoint whose loop evaluation finished every race."""
+    clean = np.flatnonzero(metrics.eval_finish_rate == 1.0)
+    return int(metrics.eval_steps[clean[0]]) if clean.size else None
 
 
 def race_checkpoint(path: Path, track: str, races: int) -> dict:
@@ -74,20 +60,22 @@ def report(folder: Path, races: int) -> dict:
     cfg = store.config
     throughput = store.read_table("throughput")
     speed = float(np.median(throughput["env_steps_per_s"])) if len(throughput["step"]) else None
-    first = first_finish(store)
-    clean = first_clean_checkpoint(store)
+    metrics = run_metrics(
+        folder
+    )  # the first finish and the loop's evaluations, as compare reads them
+    clean = first_clean_checkpoint(metrics)
     out = {
         "run": str(folder),
         "track": cfg.env.track,
         "seed": cfg.run.seed,
         "steps": store.progress(),
         "env_steps_per_s": None if speed is None else round(speed, 1),
-        "first_finish_episode": first["episode"],
-        "first_finish_step": first["step"],
-        "first_finish_minutes": _minutes(first["step"], speed),
-        "first_clean_checkpoint_step": clean["step"],
-        "first_clean_checkpoint_minutes": _minutes(clean["step"], speed),
-        "clean_races": clean["races"],
+        "first_finish_episode": metrics.first_finish_episode,
+        "first_finish_step": metrics.first_finish_step,
+        "first_finish_minutes": _minutes(metrics.first_finish_step, speed),
+        "first_clean_checkpoint_step": clean,
+        "first_clean_checkpoint_minutes": _minutes(clean, speed),
+        "clean_races": cfg.run.eval_episodes,
     }
     best, final = store.best_checkpoint(), store.latest_checkpoint()
     out["best"] = race_checkpoint(best, cfg.env.track, races) if best else None
