@@ -15,7 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from kartrl.runs.compare import markdown_table
+from kartrl.runs.compare import markdown, markdown_table
 
 
 def run_table(runs: list[dict]) -> str:
@@ -27,14 +27,14 @@ def run_table(runs: list[dict]) -> str:
 
     header = ("Arm", "Seed", "Steps to 1st finish", "Episodes to 1st finish", "Eval AUC",
               "Final finish rate", "Final race time (s)")  # fmt: skip
-    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
+    rows = []
     for r in runs:
         bound = "" if r["reached"] else "≥ "  # never finished: its budget, a lower bound
-        lines.append(f"| {r['arm']} | {r['seed']} | {bound}{r['steps_to_first_finish']:,} "
-                     f"| {bound}{r['episodes_to_first_finish']:,} "
-                     f"| {cell(r['auc'], '{:.3f}')} | {cell(r['final_finish_rate'], '{:.0%}')} "
-                     f"| {cell(r['final_race_time'], '{:.2f}')} |")  # fmt: skip
-    return "\n".join(lines) + "\n"
+        rows.append((r["arm"], str(r["seed"]), f"{bound}{r['steps_to_first_finish']:,}",
+                     f"{bound}{r['episodes_to_first_finish']:,}", cell(r["auc"], "{:.3f}"),
+                     cell(r["final_finish_rate"], "{:.0%}"),
+                     cell(r["final_race_time"], "{:.2f}")))  # fmt: skip
+    return markdown(header, rows)
 
 
 def main() -> None:

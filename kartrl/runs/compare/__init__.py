@@ -59,7 +59,12 @@ Modules: :mod:`~kartrl.runs.compare.stats` (the bootstrap), :mod:`~kartrl.runs.c
 """
 
 from kartrl.runs.compare.arms import ArmStats, Curve, group_arms
-from kartrl.runs.compare.comparison import Comparison, compare_runs, markdown_table
+from kartrl.runs.compare.comparison import (
+    Comparison,
+    compare_runs,
+    markdown,
+    markdown_table,
+)
 from kartrl.runs.compare.find import find_compare_runs
 from kartrl.runs.compare.metrics import CENSORED, METRICS, SEED_KEY, RunMetrics, run_metrics
 from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate, bootstrap_ci, estimate
@@ -80,6 +85,7 @@ __all__ = [
     "estimate",
     "find_compare_runs",
     "group_arms",
+    "markdown",
     "markdown_table",
     "run_metrics",
 ]

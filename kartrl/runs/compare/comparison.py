@@ -17,7 +17,7 @@ from kartrl.runs.compare.metrics import RunMetrics, run_metrics
 from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate
 from kartrl.runs.errors import RunError
 
-__all__ = ["COLUMNS", "Comparison", "compare_runs", "markdown_table", "table_cells"]
+__all__ = ["COLUMNS", "Comparison", "compare_runs", "markdown", "markdown_table", "table_cells"]
 
 COLUMNS = ("Arm", "Seeds", "Reached", "Steps to 1st finish", "Episodes to 1st finish",
            "Eval AUC", "Final finish rate", "Final race time (s)")  # fmt: skip
@@ -121,13 +121,18 @@ def table_cells(row: dict[str, Any]) -> list[str]:
     ]
 
 
+def markdown(header: Iterable[str], rows: Iterable[Iterable[str]]) -> str:
+    """A Markdown table: the first column left-aligned, the others (numbers) right-aligned."""
+    header = list(header)
+    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in rows]
+    return "\n".join(lines) + "\n"
+
+
 def markdown_table(rows: Iterable[dict[str, Any]]) -> str:
     """A Markdown table of arm rows (as :meth:`Comparison.arm_rows` or ``--json`` gives them):
     the same cells as the rich table."""
-    lines = ["| " + " | ".join(COLUMNS) + " |",
-             "|" + "|".join(["---"] + ["---:"] * (len(COLUMNS) - 1)) + "|"]  # fmt: skip
-    lines += ["| " + " | ".join(table_cells(row)) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
+    return markdown(COLUMNS, (table_cells(row) for row in rows))
 
 
 def _fmt(e: Estimate, spec: str) -> str:
