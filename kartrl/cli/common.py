@@ -25,6 +25,7 @@ __all__ = [
     "fail",
     "fmt_time",
     "parse_tracks",
+    "say",
     "user_errors",
 ]
 
@@ -51,6 +52,12 @@ Threads = Annotated[
         "a busy small machine down).",
     ),
 ]
+
+
+def say(text: str) -> None:
+    """Print ``text`` as one plain line that the terminal's width never wraps: a command or a
+    path for the user to copy (no markup, no highlighting)."""
+    console.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
 def fail(message: str) -> typer.Exit:

@@ -17,6 +17,7 @@ from kartrl.cli.common import (
     err_console,
     fmt_time,
     parse_tracks,
+    say,
     user_errors,
 )
 from kartrl.cli.race_progress import RaceProgress
@@ -143,8 +144,7 @@ def race(
         )
     for (name, who), spec in videos.items():
         if any(s.track == name and s.agent == who for s in summaries):
-            console.print(f"video of the first race of {who} on {name}: {spec.path}",
-                          highlight=False, soft_wrap=True)  # fmt: skip
+            say(f"video of the first race of {who} on {name}: {spec.path}")
 
 
 def race_table(summaries, episodes: int) -> Table:

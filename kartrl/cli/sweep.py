@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from kartrl.cli.common import Preset, Track, console, fail, parse_tracks, user_errors
+from kartrl.cli.common import Preset, Track, console, fail, parse_tracks, say, user_errors
 from kartrl.progress import Progress
 
 
@@ -18,8 +18,7 @@ class _Lines(Progress):
     """One printed line per message: a run started, resumed, finished or failed."""
 
     def message(self, text: str) -> None:
-        console.print(f"{time.strftime('%H:%M:%S')} {text}", highlight=False, markup=False,
-                      soft_wrap=True)  # fmt: skip
+        say(f"{time.strftime('%H:%M:%S')} {text}")
 
 
 def sweep(
@@ -94,15 +93,9 @@ def sweep(
     summary = ", ".join(f"{n} {action}" for action, n in counts.items())
     console.print(f"{len(result.runs)} runs: {summary}; {done} complete", highlight=False)
     if result.stopped or not result.complete:
-        console.print(
-            f"go on: kartrl sweep {folder} (the same options, or none)",
-            highlight=False,
-            soft_wrap=True,
-        )
+        say(f"go on: kartrl sweep {folder} (the same options, or none)")
     if done:
-        console.print(
-            f"compare the arms: kartrl runs compare {folder}", highlight=False, soft_wrap=True
-        )
+        say(f"compare the arms: kartrl runs compare {folder}")
     if result.failed:
         raise typer.Exit(code=1)
 

@@ -10,7 +10,16 @@ from typing import Annotated
 
 import typer
 
-from kartrl.cli.common import Preset, Threads, Track, console, fail, parse_tracks, user_errors
+from kartrl.cli.common import (
+    Preset,
+    Threads,
+    Track,
+    console,
+    fail,
+    parse_tracks,
+    say,
+    user_errors,
+)
 from kartrl.envs.registry import ENV_KINDS, env_kind
 
 ENV_HELP = ", ".join(f"{k.usage} ({k.summary})" for k in ENV_KINDS.values())
@@ -172,23 +181,17 @@ def train(
         f"{result.updates:,} updates; checkpoint {result.checkpoint}"
     )
     if result.stopped:
-        console.print(f"continue it: kartrl train --resume {folder}", soft_wrap=True)
+        say(f"continue it: kartrl train --resume {folder}")
     best = store.best_checkpoint()
     target = f"{folder}/checkpoints/best" if best is not None else str(folder)
     if best is not None:
         console.print(f"best by its greedy evaluations: {best.name}")
     if env_kind(start.cfg.env.kind).tracks:
-        console.print(
-            f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}",
-            soft_wrap=True,
-        )
+        say(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
     else:
-        console.print(f"evaluate it: kartrl eval --checkpoint {target}", soft_wrap=True)
+        say(f"evaluate it: kartrl eval --checkpoint {target}")
     if tensorboard:
-        console.print(
-            f"watch it: tensorboard --logdir {folder.parent}  (scalars in {folder}/tb)",
-            soft_wrap=True,
-        )
+        say(f"watch it: tensorboard --logdir {folder.parent}  (scalars in {folder}/tb)")
 
 
 def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
@@ -213,8 +216,7 @@ def _train_supervised(track, preset, seed, run_dir, overrides) -> None:
         console.print("no round finished a race: no model kept")
         return
     console.print(f"model {result.model_path} (round {result.selected_round})")
-    console.print(f"race it: kartrl race --agent supervised --track {track} "
-                  f"--checkpoint {result.model_path}", soft_wrap=True)  # fmt: skip
+    say(f"race it: kartrl race --agent supervised --track {track} --checkpoint {result.model_path}")
 
 
 def _train_in_terminal(start, tensorboard: bool = False):

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from kartrl.cli.common import Threads, console, fail, parse_tracks, user_errors
+from kartrl.cli.common import Threads, console, fail, parse_tracks, say, user_errors
 
 
 def visualize(
@@ -97,8 +97,4 @@ def visualize(
     for note in result.notes:
         console.print(f"  {note}", highlight=False)
     pngs = sum(1 for f in result.files if f.suffix == ".png")
-    console.print(
-        f"wrote {pngs} picture(s) to {result.out}; open {result.index}",
-        highlight=False,
-        soft_wrap=True,
-    )
+    say(f"wrote {pngs} picture(s) to {result.out}; open {result.index}")
