@@ -99,19 +99,19 @@ def test_arms_are_grouped_by_config_less_the_seed(runs):
     cmp = compare_runs([runs])
     names = [a.name for a in cmp.arms]
     assert sorted(names) == sorted([
-        "model.head=plain,learner.lr=0.00025",
-        "model.head=dueling,learner.lr=0.00025",
-        "model.head=plain,learner.lr=0.001",
+        "head=plain,lr=0.00025",
+        "head=dueling,lr=0.00025",
+        "head=plain,lr=0.001",
     ])  # fmt: skip
     by = {a.name: a for a in cmp.arms}
-    assert by["model.head=plain,learner.lr=0.00025"].seeds == [0, 1, 2]
-    assert by["model.head=dueling,learner.lr=0.00025"].seeds == [0, 1]
-    assert by["model.head=plain,learner.lr=0.001"].seeds == [0]
+    assert by["head=plain,lr=0.00025"].seeds == [0, 1, 2]
+    assert by["head=dueling,lr=0.00025"].seeds == [0, 1]
+    assert by["head=plain,lr=0.001"].seeds == [0]
     assert not any("not complete" in n for n in cmp.notes)
 
 
 def test_a_run_without_a_finish_counts_as_such_not_as_zero(runs):
-    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,learner.lr=0.00025"]
+    arm = {a.name: a for a in compare_runs([runs]).arms}["head=plain,lr=0.00025"]
     assert (arm.n, arm.reached) == (3, 2)
     steps = arm.estimates["steps_to_first_finish"]
     # first finishes at 375 and 500, the third censored at its budget of 1000 (not 0, not left
@@ -136,7 +136,7 @@ def test_intervals_contain_the_mean_and_small_arms_do_not_crash(runs):
                 assert e.low <= e.mean <= e.high, (arm.name, name, e)
             elif e.n == 1:
                 assert e.mean is not None and e.low is None and e.high is None
-    equal = {a.name: a for a in cmp.arms}["model.head=dueling,learner.lr=0.00025"]
+    equal = {a.name: a for a in cmp.arms}["head=dueling,lr=0.00025"]
     auc = equal.estimates["auc"]
     assert auc.low == auc.mean == auc.high  # both seeds alike: a zero-width interval
     assert bootstrap_ci([1.0]) is None and bootstrap_ci([]) is None
@@ -174,7 +174,7 @@ def test_the_plot_is_written(runs, tmp_path):
 
 
 def test_curves_leave_out_race_times_of_no_finished_race(runs):
-    arm = {a.name: a for a in compare_runs([runs]).arms}["model.head=plain,learner.lr=0.00025"]
+    arm = {a.name: a for a in compare_runs([runs]).arms}["head=plain,lr=0.00025"]
     rate = arm.curve("finish_rate")
     assert list(rate.steps) == list(EVAL_STEPS) and list(rate.n) == [3, 3, 3, 3]
     assert rate.mean[-1] == pytest.approx((1.0 + 0.75 + 0.0) / 3)
@@ -278,7 +278,7 @@ def test_markdown_from_the_saved_json_is_the_table(runs, tmp_path):
     assert text == cmp.to_markdown()
     lines = text.splitlines()
     assert len(lines) == 2 + len(cmp.arms) and lines[0].startswith("| Arm | Seeds | Reached |")
-    plain = next(line for line in lines if "plain,learner.lr=0.00025" in line)
+    plain = next(line for line in lines if "plain,lr=0.00025" in line)
     assert "| 2/3 |" in plain and "≥ 625" in plain  # the censored mean, as in the rich table
     out = CliRunner().invoke(app, ["runs", "compare", str(runs), "--markdown"])
     assert out.exit_code == 0 and out.stdout == text

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from kartrl.config import PRESETS, Config, build_config, preset
+from kartrl.config import PRESETS, Config, build_config, preset, short_keys
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -109,3 +109,9 @@ def test_out_of_range_values_are_refused_naming_the_field(override):
     key = override.partition("=")[0]
     with pytest.raises(ValueError, match=key.replace(".", r"\.")):
         build_config("cpu", [override])
+
+
+def test_short_keys_are_bare_field_names_unless_two_share_one():
+    assert short_keys(["model.head", "learner.lr"]) == ["head", "lr"]
+    assert short_keys(["a.x", "b.x", "c.y"]) == ["a.x", "b.x", "y"]
+    assert short_keys([]) == []

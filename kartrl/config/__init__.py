@@ -13,7 +13,7 @@ from kartrl.config.drqn import (
     ReplayConfig,
     RunConfig,
 )
-from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice, parse_value
+from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice, parse_value, short_keys
 from kartrl.config.presets import PRESETS, apply_overrides, build_config, preset
 
 __all__ = [
@@ -35,4 +35,5 @@ __all__ = [
     "choice",
     "parse_value",
     "preset",
+    "short_keys",
 ]

@@ -165,6 +165,15 @@ class SectionedConfig:
         return matches[0], key
 
 
+def short_keys(keys: Iterable[str]) -> list[str]:
+    """Each ``"section.field"`` key as its bare field name, or whole where two of ``keys``
+    share that field name: the names of arms in a sweep and in a comparison
+    (``["model.head", "learner.lr"]`` -> ``["head", "lr"]``)."""
+    keys = list(keys)
+    fields = [k.rpartition(".")[2] for k in keys]
+    return [f if fields.count(f) == 1 else k for f, k in zip(fields, keys, strict=True)]
+
+
 def parse_value(raw: str, hint: Any, where: str) -> Any:
     """Convert the text of an override to a value of type ``hint``."""
     origin = typing.get_origin(hint)

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kartrl.config import Config, build_config
+from kartrl.config import Config, build_config, short_keys
 from kartrl.envs import TRACKS
 from kartrl.sweep.spec import SweepSpec, parse_seeds
 
@@ -158,8 +158,7 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
     for key, vs in zip(keys, values, strict=True):
         if not vs:
             raise ValueError(f"grid key {key} has no values")
-    fields = [k.partition(".")[2] for k in keys]
-    short = [f if fields.count(f) == 1 else k for f, k in zip(fields, keys, strict=True)]
+    short = short_keys(keys)
 
     arms: list[Arm] = []
     for combo in itertools.product(*values):

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from kartrl.config import Config
+from kartrl.config import Config, short_keys
 from kartrl.runs.compare.metrics import CENSORED, METRICS, SEED_KEY, RunMetrics
 from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate, estimate
 
@@ -141,14 +141,17 @@ def _flatten(config: Mapping[str, Any]) -> dict[str, str]:
 
 def _auto_names(groups: list[list[RunMetrics]]) -> list[str]:
     """Names from the config fields (less the seed) in which the groups differ, in the
-    config's order (sections, then fields)."""
+    config's order (sections, then fields), each by its bare field name where that is unique
+    among them, as a sweep names its arms (``head=plain,lr=0.001``)."""
     flat = [_flatten(_without_seed(g[0].config)) for g in groups]
     keys = list(dict.fromkeys(k for f in flat for k in f))
     differ = [k for k in keys if len({f.get(k) for f in flat}) > 1]
+    short = short_keys(differ)
     names = []
     for f, g in zip(flat, groups, strict=True):
         if differ:
-            names.append(",".join(f"{k}={json.loads(f[k]) if k in f else '-'}" for k in differ))
+            names.append(",".join(f"{s}={json.loads(f[k]) if k in f else '-'}"
+                                  for s, k in zip(short, differ, strict=True)))  # fmt: skip
         else:
             cfg = g[0].config
             names.append(f"{cfg['env']['track']}·{cfg.get('preset', '?')}")
