@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from kartrl.config import PRESETS, Config, build_config, preset, short_keys
+from kartrl.config import PRESETS, Config, build_config, preset, short_keys, value_text
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -115,3 +115,13 @@ def test_short_keys_are_bare_field_names_unless_two_share_one():
     assert short_keys(["model.head", "learner.lr"]) == ["head", "lr"]
     assert short_keys(["a.x", "b.x", "c.y"]) == ["a.x", "b.x", "y"]
     assert short_keys([]) == []
+
+
+def test_value_text_reads_back_as_the_same_value():
+    cfg = build_config("cpu", ["model.recurrent=false", "model.channels=8,16,16,16"])
+    assert value_text(cfg.model.recurrent) == "false"
+    assert value_text(cfg.model.channels) == "8,16,16,16"
+    assert value_text(None) == "none"
+    again = build_config("cpu", [f"model.{f}={value_text(getattr(cfg.model, f))}"
+                                 for f in ("recurrent", "channels", "head")])  # fmt: skip
+    assert again.model == cfg.model

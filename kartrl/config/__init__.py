@@ -13,7 +13,15 @@ from kartrl.config.drqn import (
     ReplayConfig,
     RunConfig,
 )
-from kartrl.config.engine import Rule, SectionedConfig, check_rules, choice, parse_value, short_keys
+from kartrl.config.engine import (
+    Rule,
+    SectionedConfig,
+    check_rules,
+    choice,
+    parse_value,
+    short_keys,
+    value_text,
+)
 from kartrl.config.presets import PRESETS, apply_overrides, build_config, preset
 
 __all__ = [
@@ -36,4 +44,5 @@ __all__ = [
     "parse_value",
     "preset",
     "short_keys",
+    "value_text",
 ]

@@ -174,6 +174,18 @@ def short_keys(keys: Iterable[str]) -> list[str]:
     return [f if fields.count(f) == 1 else k for f, k in zip(fields, keys, strict=True)]
 
 
+def value_text(value: Any) -> str:
+    """A typed config value as ``--set`` text that reads back as the same value (``true``,
+    ``none``, ``32,64,64,64``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "none"
+    if isinstance(value, list | tuple):
+        return ",".join(value_text(v) for v in value)
+    return str(value)
+
+
 def parse_value(raw: str, hint: Any, where: str) -> Any:
     """Convert the text of an override to a value of type ``hint``."""
     origin = typing.get_origin(hint)

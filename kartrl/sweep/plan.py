@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kartrl.config import Config, build_config, short_keys
+from kartrl.config import Config, build_config, short_keys, value_text
 from kartrl.envs import TRACKS
 from kartrl.sweep.spec import SweepSpec, parse_seeds
 
@@ -111,17 +111,6 @@ def _value(cfg: Config, key: str) -> Any:
     return getattr(getattr(cfg, section), name)
 
 
-def _text(value: Any) -> str:
-    """A typed config value as ``--set`` text that reads back as the same value."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "none"
-    if isinstance(value, list | tuple):
-        return ",".join(_text(v) for v in value)
-    return str(value)
-
-
 def _folder_text(key: str, value: str) -> str:
     """``field=value`` with characters that do not belong in a folder name replaced."""
     text = f"{key}={value.replace(',', '-')}"
@@ -162,9 +151,9 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
 
     arms: list[Arm] = []
     for combo in itertools.product(*values):
-        raw = [f"{k}={_text(v)}" for k, v in zip(keys, combo, strict=True)]
+        raw = [f"{k}={value_text(v)}" for k, v in zip(keys, combo, strict=True)]
         cfg = build_config(spec.preset, [*overrides, *raw])
-        texts = [_text(_value(cfg, k)) for k in keys]
+        texts = [value_text(_value(cfg, k)) for k in keys]
         name = ",".join(_folder_text(s, t) for s, t in zip(short, texts, strict=True)) or "base"
         arms.append(Arm(name, tuple(f"{k}={t}" for k, t in zip(keys, texts, strict=True))))
     names = [a.name for a in arms]

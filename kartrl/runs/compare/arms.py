@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from kartrl.config import Config, short_keys
+from kartrl.config import Config, short_keys, value_text
 from kartrl.runs.compare.metrics import CENSORED, METRICS, SEED_KEY, RunMetrics
 from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate, estimate
 
@@ -150,7 +150,7 @@ def _auto_names(groups: list[list[RunMetrics]]) -> list[str]:
     names = []
     for f, g in zip(flat, groups, strict=True):
         if differ:
-            names.append(",".join(f"{s}={json.loads(f[k]) if k in f else '-'}"
+            names.append(",".join(f"{s}={value_text(json.loads(f[k])) if k in f else '-'}"
                                   for s, k in zip(short, differ, strict=True)))  # fmt: skip
         else:
             cfg = g[0].config
