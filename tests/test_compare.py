@@ -201,6 +201,23 @@ def test_sweep_folders_give_the_arm_names(tmp_path):
     assert [a.name for a in alone.arms] == ["head=dueling"]
 
 
+def test_sweeps_without_a_grid_are_named_by_their_overrides(tmp_path):
+    """Input sizes go in pairs, so each is a sweep of its own with no grid (arm ``base``): the
+    comparison names them by the fields in which they differ."""
+    for h, w in ((36, 68), (24, 24)):
+        spec = SweepSpec(track="farm", preset="tiny", seeds=[0], overrides=[
+            f"env.obs_height={h}", f"env.obs_width={w}", f"run.total_steps={TOTAL}",
+            "run.eval_episodes=4"])  # fmt: skip
+        plan = plan_sweep(spec)
+        folder = tmp_path / f"in{h}"
+        folder.mkdir()
+        (folder / "sweep.json").write_text(json.dumps(plan.to_json()))
+        assert [r.name for r in plan.runs] == ["base/seed-0"]
+        make_run(folder / plan.runs[0].name, plan.config(plan.runs[0]), 250, (0, 0.5, 1, 1))
+    names = [a.name for a in compare_runs([tmp_path / "in36", tmp_path / "in24"]).arms]
+    assert names == ["obs_height=36,obs_width=68", "obs_height=24,obs_width=24"]
+
+
 def test_config_access_takes_train_keys_as_aliases(tmp_path):
     """The seed key resolves through the config's aliases, and a run written with kartrl 0.1's
     ``train`` section (``train.seed``, ``train.total_steps``, ...) reads as today's layout."""
