@@ -60,9 +60,8 @@ def report(folder: Path, races: int) -> dict:
     cfg = store.config
     throughput = store.read_table("throughput")
     speed = float(np.median(throughput["env_steps_per_s"])) if len(throughput["step"]) else None
-    metrics = run_metrics(
-        folder
-    )  # the first finish and the loop's evaluations, as compare reads them
+    # the first finish and the loop's evaluations, as kartrl runs compare reads them
+    metrics = run_metrics(folder)
     clean = first_clean_checkpoint(metrics)
     out = {
         "run": str(folder),
