@@ -124,6 +124,9 @@ def test_a_finished_sweep_run_again_skips_every_run(swept, tmp_path):
         (["--preset", "huge"], "unknown preset"),
         (["--parallel", "0"], "at least one"),
         (["--spec", "no-such.toml"], "cannot read the spec file"),
+        (["--arm", "batch_norm"], "key=value"),
+        (["--arm", "head=paper", "--grid", "head=plain,dueling"], "both in an arm and in the grid"),
+        (["--arm", "base", "--arm", "n_step=1"], "same config"),  # the tiny preset's n_step
     ],
 )
 def test_bad_sweep_input_is_one_line_and_exit_2(args, match, tmp_path):

@@ -218,6 +218,22 @@ def test_sweeps_without_a_grid_are_named_by_their_overrides(tmp_path):
     assert names == ["obs_height=36,obs_width=68", "obs_height=24,obs_width=24"]
 
 
+def test_a_sweep_of_listed_arms_names_its_control_base(tmp_path):
+    """One change at a time beside a control, in one sweep: the comparison takes the sweep's
+    names, ``base`` for the control, not the fields the control has in common with nothing."""
+    spec = SweepSpec(track="farm", preset="tiny", seeds=[0], overrides=[
+        f"run.total_steps={TOTAL}", "run.eval_episodes=4"],
+        arms=[{}, {"learner.n_step": 3}, {"env.reward_clip": 1}])  # fmt: skip
+    plan = plan_sweep(spec)
+    folder = tmp_path / "departures"
+    folder.mkdir()
+    (folder / "sweep.json").write_text(json.dumps(plan.to_json()))
+    for run in plan.runs:
+        make_run(folder / run.name, plan.config(run), 250, (0, 0.5, 1, 1))
+    names = [a.name for a in compare_runs([folder]).arms]
+    assert names == ["base", "n_step=3", "reward_clip=1.0"]
+
+
 def test_config_access_takes_train_keys_as_aliases(tmp_path):
     """The seed key resolves through the config's aliases, and a run written with kartrl 0.1's
     ``train`` section (``train.seed``, ``train.total_steps``, ...) reads as today's layout."""

@@ -27,12 +27,14 @@ from kartrl.sweep import (
     SweepSpec,
     build_spec,
     load_spec,
+    parse_arm,
     parse_grid,
     parse_seeds,
     plan_sweep,
     read_plan,
     run_state,
     run_sweep,
+    spec_of_plan,
 )
 from kartrl.train import train
 
@@ -96,6 +98,7 @@ def test_spec_file_and_options(tmp_path):
     )
     spec = load_spec(path)
     assert spec.seeds == [0, 1, 2] and spec.overrides == ["run.total_steps=200"]
+    assert spec.arms == []
     assert list(spec.grid) == ["model.head", "learner.lr"]
     assert len(plan_sweep(spec).runs) == 2 * 2 * 3
     merged = build_spec(path, seeds="4,5", grid=["learner.lr=1e-3"],
@@ -111,6 +114,75 @@ def test_spec_file_and_options(tmp_path):
         load_spec(bad)
     with pytest.raises(ValueError, match="key=value1"):
         parse_grid(["model.head"])
+
+
+def test_listed_arms_beside_a_control_crossed_with_the_grid():
+    """One change at a time beside a control (the departures ablation): each ``--arm`` is one
+    arm, named by its own fields, the control ``base``; a grid crosses every listed arm."""
+    assert parse_arm("base") == {}
+    assert parse_arm("recurrent=false, frame_stack=2") == {"recurrent": "false",
+                                                           "frame_stack": "2"}  # fmt: skip
+    # a comma starts another field only where key= follows: tuple values keep theirs
+    assert parse_arm("channels=8,16,16,32,lstm_hidden=8") == {"channels": "8,16,16,32",
+                                                              "lstm_hidden": "8"}  # fmt: skip
+    for bad, match in (("batch_norm", "key=value"), ("n_step=1,n_step=3", "twice"),
+                       ("n_step=", "key=value")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            parse_arm(bad)
+
+    arms = ["base", "model.batch_norm=false", "n_step=3", "channels=8,16,16,32,lstm_hidden=8"]
+    spec = build_spec(None, "farm", "tiny", seeds="0,1", overrides=SETS, arms=arms)
+    plan = plan_sweep(spec)
+    assert [a.name for a in plan.arms] == [
+        "base", "batch_norm=false", "n_step=3", "channels=8-16-16-32,lstm_hidden=8"]  # fmt: skip
+    assert plan.arms[0].sets == () and len(plan.runs) == 4 * 2
+    assert plan.arms[3].sets == ("model.channels=8,16,16,32", "model.lstm_hidden=8")
+    cfg = plan.config(plan.runs[5])  # n_step=3/seed-1
+    assert (cfg.learner.n_step, cfg.run.seed, cfg.model.batch_norm) == (3, 1, True)  # tiny's
+    recorded = plan.to_json()
+    assert recorded["grid"] == {} and recorded["listed_arms"] == [
+        {}, {"model.batch_norm": "false"}, {"learner.n_step": "3"},
+        {"model.channels": "8,16,16,32", "model.lstm_hidden": "8"}]  # fmt: skip
+    assert plan_sweep(spec_of_plan(recorded)).to_json() == recorded  # `kartrl sweep DIR` again
+    assert "listed_arms" not in plan_sweep(tiny_spec()).to_json()  # grid sweeps read as before
+
+    crossed = plan_sweep(build_spec(None, "farm", "tiny", grid=["lr=1e-3,2e-3"], overrides=SETS,
+                                    arms=["base", "n_step=3"]))  # fmt: skip
+    assert [a.name for a in crossed.arms] == [
+        "lr=0.001", "lr=0.002", "n_step=3,lr=0.001", "n_step=3,lr=0.002"]  # fmt: skip
+    assert crossed.grid == {"learner.lr": ["0.001", "0.002"]}
+    bad = [
+        (["base", "base"], "same arm twice"),
+        (["lr=1e-3", "learner.lr=0.001"], "same arm twice"),  # read as the config reads them
+        (["head=plain,model.head=paper"], "twice"),
+        (["seed=3"], "--seeds"),
+        (["model.nope=1"], "unknown config field"),
+        (["base", "n_step=1"], "arms base and n_step=1 make the same config"),  # tiny's n_step
+    ]
+    for arms, match in bad:
+        with pytest.raises(ValueError, match=match):
+            plan_sweep(tiny_spec(arms=[parse_arm(a) for a in arms], grid={}))
+    with pytest.raises(ValueError, match="both in an arm and in the grid"):
+        plan_sweep(tiny_spec(arms=[{"head": "paper"}]))
+
+
+def test_spec_file_lists_arms_as_tables(tmp_path):
+    path = tmp_path / "departures.toml"
+    path.write_text(
+        'preset = "tiny"\nset = ["run.total_steps=200"]\n\n[[arm]]\n\n[[arm]]\n'
+        '"model.batch_norm" = false\n\n[[arm]]\n"model.channels" = [8, 16, 16, 32]\n'
+        '"lstm_hidden" = 8\n'
+    )
+    spec = load_spec(path)
+    assert spec.arms == [{}, {"model.batch_norm": False},
+                         {"model.channels": [8, 16, 16, 32], "lstm_hidden": 8}]  # fmt: skip
+    plan = plan_sweep(build_spec(path, arms=["n_step=3"]))  # --arm adds to the file's
+    assert [a.name for a in plan.arms] == [
+        "base", "batch_norm=false", "channels=8-16-16-32,lstm_hidden=8", "n_step=3"]  # fmt: skip
+    bad = tmp_path / "bad.toml"
+    bad.write_text('arm = ["n_step=1"]\n')
+    with pytest.raises(ValueError, match=r"\[\[arm\]\] table"):
+        load_spec(bad)
 
 
 def test_another_plan_is_refused_and_a_superset_accepted(tmp_path):

@@ -1,4 +1,5 @@
-"""``kartrl sweep``: a grid of config overrides x seeds as resumable ``kartrl train`` runs."""
+"""``kartrl sweep``: arms of config overrides (listed, or a grid) x seeds as resumable
+``kartrl train`` runs."""
 
 from __future__ import annotations
 
@@ -41,6 +42,15 @@ def sweep(
             "(repeat: every combination is an arm).",
         ),
     ] = None,
+    arms: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--arm",
+            metavar="KEY=V[,KEY=V]",
+            help="One arm of its own: --arm base (the control) --arm model.batch_norm=true "
+            "--arm n_step=1 (repeat; crossed with any --grid).",
+        ),
+    ] = None,
     seeds: Annotated[
         str | None,
         typer.Option(metavar="S1,S2", show_default="0", help="Seeds of every arm: 0,1,2."),
@@ -61,15 +71,16 @@ def sweep(
         str | None,
         typer.Option(
             metavar="FILE.toml",
-            help="Read track, preset, seeds, set and the grid table from a TOML file; options "
-            "given as well replace (or, for --grid and --set, add to) the file's.",
+            help="Read track, preset, seeds, set, the grid table and [[arm]] tables from a TOML "
+            "file; options given as well replace (or, for --grid, --arm and --set, add to) the "
+            "file's.",
         ),
     ] = None,
 ):
     """Train every arm x seed, K at a time; run it again to resume. Ctrl-C: the runs save."""
     if parallel < 1:
         raise fail(f"--parallel {parallel}: run at least one at a time")
-    given = spec is not None or any(v for v in (track, preset, grid, seeds, overrides))
+    given = spec is not None or any(v for v in (track, preset, grid, arms, seeds, overrides))
     with user_errors():
         from kartrl.sweep import (  # lazy: CLI start-up
             build_spec,
@@ -85,7 +96,7 @@ def sweep(
         if not given and recorded is not None:  # `kartrl sweep DIR`: go on with its plan
             plan = plan_sweep(spec_of_plan(recorded))
         else:
-            plan = plan_sweep(build_spec(spec, track, preset, grid, seeds, overrides))
+            plan = plan_sweep(build_spec(spec, track, preset, grid, seeds, overrides, arms))
         result = run_sweep(plan, folder, parallel=parallel, progress=_Lines())
     console.print(_table(result))
     counts = result.counts()

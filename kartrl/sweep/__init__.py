@@ -1,11 +1,12 @@
-"""Sweeps: a grid of config overrides x seeds, run as ordinary resumable training runs
+"""Sweeps: arms of config overrides x seeds, run as ordinary resumable training runs
 (``kartrl sweep``; ``docs/sweeps.md``).
 
 A sweep is a folder ``DIR``, a track, a preset, a *grid* (an ordered mapping from config key to
-a list of values; several keys make the cross product), seeds, and ``--set`` overrides common to
-all runs. Each combination of grid values is an *arm*, named by its values
-(``head=plain,lr=0.001``; ``base`` with no grid), and each arm x seed is one run folder
-``DIR/<arm>/seed-<seed>``.
+a list of values; several keys make the cross product), optionally *listed arms* (each a few
+fields of its own, ``--arm``: one change at a time beside a control), seeds, and ``--set``
+overrides common to all runs. Each listed arm (or the control alone) with each combination of
+grid values is an *arm*, named by its values (``head=plain,lr=0.001``; ``base`` with no fields
+of its own), and each arm x seed is one run folder ``DIR/<arm>/seed-<seed>``.
 
 * :mod:`~kartrl.sweep.spec`: what to run, as given (options or a TOML file);
 * :mod:`~kartrl.sweep.plan`: the checked plan: canonical keys and values, arms, runs, commands;
@@ -36,15 +37,18 @@ from kartrl.sweep.folder import (
 from kartrl.sweep.plan import Arm, PlannedRun, SweepPlan, canonical_key, plan_sweep
 from kartrl.sweep.runner import RunOutcome, SweepResult, run_sweep
 from kartrl.sweep.spec import (
+    CONTROL,
     SweepSpec,
     build_spec,
     load_spec,
+    parse_arm,
     parse_grid,
     parse_seeds,
     spec_of_plan,
 )
 
 __all__ = [
+    "CONTROL",
     "LOG_DIR",
     "PLAN_FILE",
     "Arm",
@@ -59,6 +63,7 @@ __all__ = [
     "canonical_key",
     "inspect_run",
     "load_spec",
+    "parse_arm",
     "parse_grid",
     "parse_seeds",
     "plan_sweep",

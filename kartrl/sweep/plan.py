@@ -9,14 +9,15 @@ reads it, so ``1e-3`` and ``0.001`` are the same arm (``lr=0.001``).
 from __future__ import annotations
 
 import itertools
+import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from kartrl.config import Config, build_config, short_keys, value_text
 from kartrl.envs import TRACKS
-from kartrl.sweep.spec import SweepSpec, parse_seeds
+from kartrl.sweep.spec import CONTROL, SweepSpec, parse_seeds
 
 __all__ = ["TRAIN_OWNED", "Arm", "PlannedRun", "SweepPlan", "canonical_key", "plan_sweep"]
 
@@ -34,7 +35,8 @@ TRAIN_OWNED = {
 
 @dataclass(frozen=True)
 class Arm:
-    """One combination of grid values: its folder name and its ``key=value`` overrides."""
+    """One listed arm (or the control) x one combination of grid values: its folder name and
+    its ``key=value`` overrides."""
 
     name: str
     sets: tuple[str, ...]
@@ -52,7 +54,11 @@ class PlannedRun:
 
 @dataclass
 class SweepPlan:
-    """A checked spec: canonical keys and values, the arms and the runs, in order."""
+    """A checked spec: canonical keys and values, the arms and the runs, in order.
+
+    ``listed`` holds the spec's listed arms (``--arm``), each as canonical key -> value text;
+    empty when the grid alone makes the arms.
+    """
 
     track: str
     preset: str
@@ -61,6 +67,7 @@ class SweepPlan:
     overrides: list[str]
     arms: list[Arm]
     runs: list[PlannedRun]
+    listed: list[dict[str, str]] = field(default_factory=list)
 
     def config(self, run: PlannedRun) -> Config:
         """The config ``kartrl train`` builds for ``run`` (its options, then the overrides)."""
@@ -77,8 +84,8 @@ class SweepPlan:
         return cmd
 
     def to_json(self) -> dict[str, Any]:
-        """The content of ``sweep.json``."""
-        return {
+        """The content of ``sweep.json`` (``listed_arms`` only where arms were listed)."""
+        out = {
             "kind": PLAN_KIND,
             "version": PLAN_VERSION,
             "track": self.track,
@@ -89,6 +96,9 @@ class SweepPlan:
             "arms": [{"name": a.name, "sets": list(a.sets)} for a in self.arms],
             "runs": [{"name": r.name, "arm": r.arm, "seed": r.seed} for r in self.runs],
         }
+        if self.listed:
+            out["listed_arms"] = [dict(a) for a in self.listed]
+        return out
 
 
 def canonical_key(key: str) -> str:
@@ -124,15 +134,34 @@ def _check_track(track: str) -> None:
         )
 
 
+def _listed_arms(spec: SweepSpec, grid_keys: list[str]) -> list[dict[str, Any]]:
+    """The spec's listed arms with canonical keys (``[{}]``, the control alone, when none are
+    listed); a key given twice in one arm, or also in the grid, raises :class:`ValueError`."""
+    listed = []
+    for given in spec.arms or [{}]:
+        arm: dict[str, Any] = {}
+        for key, value in given.items():
+            canon = canonical_key(key)
+            if canon in arm:
+                raise ValueError(f"an arm names {canon} twice ({list(given)})")
+            if canon in grid_keys:
+                raise ValueError(f"{canon} is both in an arm and in the grid: give it in one")
+            arm[canon] = value
+        listed.append(arm)
+    return listed
+
+
 def plan_sweep(spec: SweepSpec) -> SweepPlan:
     """Check ``spec`` and make its arms and runs (see the module docstring).
 
-    Every run's config is built once here, so a bad key, value or combination fails before
-    anything runs.
+    The arms are each listed arm (or the control alone, when none is listed) crossed with every
+    combination of grid values, in that order, each named by its own fields (``base`` where it
+    has none). Every run's config is built once here, so a bad key, value or combination fails
+    before anything runs.
 
     Raises:
         ValueError: unknown track, preset, key or value; a key ``kartrl train`` sets itself; a
-            value given twice; two arms with the same folder name.
+            value given twice; two arms with the same folder name or the same config.
     """
     _check_track(spec.track)
     seeds = parse_seeds(spec.seeds)
@@ -140,34 +169,50 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
     keys = [canonical_key(k) for k in spec.grid]
     if len(set(keys)) != len(keys):
         raise ValueError(f"grid keys {list(spec.grid)} name the same field twice")
-    for key in [*keys, *(o.partition("=")[0] for o in overrides)]:
+    listed = _listed_arms(spec, keys)
+    arm_keys = list(dict.fromkeys(k for arm in listed for k in arm))
+    for key in [*arm_keys, *keys, *(o.partition("=")[0] for o in overrides)]:
         if key in TRAIN_OWNED:
             raise ValueError(f"{key} cannot be swept or --set here: {TRAIN_OWNED[key]} sets it")
     values = [list(v) for v in spec.grid.values()]
     for key, vs in zip(keys, values, strict=True):
         if not vs:
             raise ValueError(f"grid key {key} has no values")
-    short = short_keys(keys)
+    all_keys = [*arm_keys, *keys]
+    short = dict(zip(all_keys, short_keys(all_keys), strict=True))
 
     arms: list[Arm] = []
-    for combo in itertools.product(*values):
-        raw = [f"{k}={value_text(v)}" for k, v in zip(keys, combo, strict=True)]
-        cfg = build_config(spec.preset, [*overrides, *raw])
-        texts = [value_text(_value(cfg, k)) for k in keys]
-        name = ",".join(_folder_text(s, t) for s, t in zip(short, texts, strict=True)) or "base"
-        arms.append(Arm(name, tuple(f"{k}={t}" for k, t in zip(keys, texts, strict=True))))
+    texts_of: list[dict[str, str]] = []
+    configs: dict[str, str] = {}  # config JSON -> the first arm that has it
+    for row in listed:
+        for combo in itertools.product(*values):
+            own = {**row, **dict(zip(keys, combo, strict=True))}
+            raw = [f"{k}={value_text(v)}" for k, v in own.items()]
+            cfg = build_config(spec.preset, [*overrides, *raw])
+            texts = {k: value_text(_value(cfg, k)) for k in own}
+            name = ",".join(_folder_text(short[k], t) for k, t in texts.items()) or CONTROL
+            same = configs.setdefault(json.dumps(cfg.to_dict(), sort_keys=True), name)
+            if same != name:
+                raise ValueError(
+                    f"arms {same} and {name} make the same config (a value the preset or "
+                    "--set already has): drop one"
+                )
+            arms.append(Arm(name, tuple(f"{k}={t}" for k, t in texts.items())))
+            texts_of.append(texts)
     names = [a.name for a in arms]
     clash = sorted({n for n in names if names.count(n) > 1})
     if clash:
-        raise ValueError(f"grid values give the same arm twice: {', '.join(clash)}")
+        raise ValueError(f"the arms or grid values give the same arm twice: {', '.join(clash)}")
     grid: dict[str, list[str]] = {k: [] for k in keys}
-    for arm in arms:
-        for item in arm.sets:
-            key, _, text = item.partition("=")
-            if text not in grid[key]:
-                grid[key].append(text)
+    for texts in texts_of:
+        for key in keys:
+            if texts[key] not in grid[key]:
+                grid[key].append(texts[key])
+    per_row = len(arms) // len(listed)
+    named = [{k: texts_of[i * per_row][k] for k in row} for i, row in enumerate(listed)]
     runs = [PlannedRun(f"{a.name}/seed-{s}", a.name, s, a.sets) for a in arms for s in seeds]
-    plan = SweepPlan(spec.track, spec.preset, grid, seeds, overrides, arms, runs)
+    plan = SweepPlan(spec.track, spec.preset, grid, seeds, overrides, arms, runs,
+                     named if spec.arms else [])  # fmt: skip
     for run in plan.runs:
         plan.config(run)  # every run's config is valid
     return plan

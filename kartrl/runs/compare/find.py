@@ -14,13 +14,13 @@ __all__ = ["find_compare_runs"]
 
 def _sweep_arms(folder: Path) -> dict[Path, str]:
     """Run folder -> arm name for the runs a ``sweep.json`` in ``folder`` lists. A sweep
-    without a grid names none: its one arm (``base``) is told from other runs by its
-    ``--set`` overrides, as runs outside a sweep are."""
+    with neither a grid nor listed arms names none: its one arm (``base``) is told from other
+    runs by its ``--set`` overrides, as runs outside a sweep are."""
     try:
         plan = read_plan(folder)
     except ValueError:  # a sweep.json that is no kartrl plan names no arms
         return {}
-    if plan is None or not plan.get("grid"):
+    if plan is None or not (plan.get("grid") or plan.get("listed_arms")):
         return {}
     return {(folder / run["name"]).resolve(): run["arm"] for run in plan["runs"]}
 
