@@ -26,12 +26,13 @@ def run_table(runs: list[dict]) -> str:
         return "—" if value is None else spec.format(value)
 
     header = ("Arm", "Seed", "Steps to 1st finish", "Episodes to 1st finish", "Eval AUC",
-              "Final finish rate", "Final race time (s)")  # fmt: skip
+              "Eval landmarks", "Final finish rate", "Final race time (s)")  # fmt: skip
     rows = []
     for r in runs:
         bound = "" if r["reached"] else "≥ "  # never finished: its budget, a lower bound
         rows.append((r["arm"], str(r["seed"]), f"{bound}{r['steps_to_first_finish']:,}",
                      f"{bound}{r['episodes_to_first_finish']:,}", cell(r["auc"], "{:.3f}"),
+                     cell(r.get("landmark_auc"), "{:.1f}"),  # files from before: —
                      cell(r["final_finish_rate"], "{:.0%}"),
                      cell(r["final_race_time"], "{:.2f}")))  # fmt: skip
     return markdown(header, rows)

@@ -31,25 +31,29 @@ TOTAL = 1000
 EVAL_STEPS = (250, 500, 750, 1000)
 
 
-def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4, episodes=8):
+def make_run(path, cfg, first_finish=None, rates=(0, 0, 0, 0), times=(None,) * 4, episodes=8,
+             landmarks=None):  # fmt: skip
     """A run folder with ``episodes`` training episodes every 125 steps (the one ending at
-    ``first_finish`` and all after it finished), the loop's evaluations at EVAL_STEPS, a
-    ``kartrl eval`` row that must be ignored, and a checkpoint at the budget (its header only:
-    its step is what is read)."""
+    ``first_finish`` and all after it finished), the loop's evaluations at EVAL_STEPS (with
+    ``landmarks``' mean landmarks, or none recorded), a ``kartrl eval`` row that must be
+    ignored, and a checkpoint at the budget (its header only: its step is what is read)."""
     with RunStore.create(path, cfg) as run:
         for i in range(episodes):
             step = (i + 1) * 125
             done = first_finish is not None and step >= first_finish
             run.append_episode({"step": step, "reward": 1.0, "length": 125, "finished": done,
                                 "race_time": 50.0 if done else math.nan})  # fmt: skip
-        for step, rate, t in zip(EVAL_STEPS, rates, times, strict=True):
-            run.append_evaluation({"step": step, "episodes": cfg.run.eval_episodes,
-                                   "epsilon": 0.0, "seed": cfg.run.eval_seed,
-                                   "finish_rate": rate, "dnf": 0, "reward_mean": 0.0,
-                                   "race_time_mean": math.nan if t is None else t})  # fmt: skip
+        for i, (step, rate, t) in enumerate(zip(EVAL_STEPS, rates, times, strict=True)):
+            row = {"step": step, "episodes": cfg.run.eval_episodes, "epsilon": 0.0,
+                   "seed": cfg.run.eval_seed, "finish_rate": rate, "dnf": 0, "reward_mean": 0.0,
+                   "race_time_mean": math.nan if t is None else t}  # fmt: skip
+            if landmarks is not None:
+                row["landmarks_mean"] = landmarks[i]
+            run.append_evaluation(row)
         # a `kartrl eval` row at the last step: other episodes and seed, all finished
         run.append_evaluation({"step": TOTAL, "episodes": 10, "epsilon": 0.0, "seed": 0,
-                               "finish_rate": 1.0, "race_time_mean": 1.0})  # fmt: skip
+                               "finish_rate": 1.0, "race_time_mean": 1.0,
+                               "landmarks_mean": 99.0})  # fmt: skip
     ckpt = path / "checkpoints"
     ckpt.mkdir()
     with atomic_h5(ckpt / f"step_{TOTAL:08d}.h5", CHECKPOINT_KIND, SCHEMA_VERSION, cfg) as f:
@@ -71,9 +75,11 @@ def runs(tmp_path_factory):
     """Plain: 3 seeds, one never finishes a race. Dueling: 2 seeds with equal numbers. One run
     with another lr alone in its arm. Folder names say nothing about the arms."""
     root = tmp_path_factory.mktemp("runs")
-    make_run(root / "a", cfg_for("plain", 0), 300, (0, 0.25, 0.5, 1.0), (None, 60, 50, 40))
-    make_run(root / "b", cfg_for("plain", 1), 500, (0, 0, 0.5, 0.75), (None, None, 55, 42))
-    make_run(root / "c", cfg_for("plain", 2), None, (0, 0, 0, 0))
+    make_run(root / "a", cfg_for("plain", 0), 300, (0, 0.25, 0.5, 1.0), (None, 60, 50, 40),
+             landmarks=(2, 4, 6, 8))  # fmt: skip
+    make_run(root / "b", cfg_for("plain", 1), 500, (0, 0, 0.5, 0.75), (None, None, 55, 42),
+             landmarks=(0, 4, 4, 8))  # fmt: skip
+    make_run(root / "c", cfg_for("plain", 2), None, (0, 0, 0, 0), landmarks=(1, 1, 1, 1))
     make_run(root / "d", cfg_for("dueling", 0), 250, (0.5, 0.5, 1, 1), (70, 60, 50, 45))
     make_run(root / "e", cfg_for("dueling", 1), 250, (0.5, 0.5, 1, 1), (70, 60, 50, 45))
     make_run(root / "f", cfg_for("plain", 0, lr=1e-3), 750, (0, 0, 0.25, 0.25), (None,) * 3 + (48,))
@@ -93,6 +99,23 @@ def test_run_metrics_are_the_known_numbers(runs):
     assert (c.steps_to_first_finish, c.episodes_to_first_finish) == (TOTAL, 8)  # censored
     assert c.auc == 0.0 and c.final_finish_rate == 0.0
     assert c.final_race_time is None  # no finished race: no value, not 0
+
+
+def test_landmarks_show_progress_where_no_race_finished(runs):
+    # 250 * ((0 + 2) + (2 + 4) + (4 + 6) + (6 + 8)) / 2 / 1000; the `kartrl eval` row's 99 is
+    # not the loop's
+    assert run_metrics(runs / "a").landmark_auc == pytest.approx(4.0)
+    c = run_metrics(runs / "c")
+    assert c.auc == 0.0 and c.landmark_auc == pytest.approx(0.875)  # no finish, some progress
+    assert run_metrics(runs / "d").landmark_auc is None  # none recorded: no value, not 0
+    arm = {a.name: a for a in compare_runs([runs]).arms}["head=plain,lr=0.00025"]
+    marks = arm.estimates["landmark_auc"]
+    assert marks.n == 3 and marks.mean == pytest.approx((4.0 + 3.0 + 0.875) / 3)
+    assert list(arm.curve("landmarks").mean) == pytest.approx([1, 3, 11 / 3, 17 / 3])
+    row = arm.row()
+    saved = {k: v for k, v in row.items() if not k.startswith("landmark_auc")}  # an old --json
+    assert markdown_table([row]).count("2.6 [") == 1
+    assert markdown_table([saved]).count("—") == markdown_table([row]).count("—") + 1
 
 
 def test_arms_are_grouped_by_config_less_the_seed(runs):

@@ -23,6 +23,11 @@ What is measured per run (from its ``run.h5``)
     divided by the run's budget ``run.total_steps``. It lies in [0, 1]: 1 is every race
     finished from the first step on. A run whose evaluations stop before its budget (it is not
     complete) is integrated only as far as they go.
+``landmark_auc``
+    The same area for the evaluations' mean landmarks reached per race (``landmarks_mean``),
+    over the budget, in landmarks: the landmarks an average greedy race reached over the run. It
+    tells arms apart before any of their races is finished (a hard track at a short budget).
+    ``None`` where the evaluations recorded no landmarks (an adapter without them).
 ``final_finish_rate`` and ``final_race_time``
     Those of the loop's evaluation at the run's last evaluated step. The race time is the mean
     over that evaluation's finished races; with none finished it has no value (``None``), never 0.

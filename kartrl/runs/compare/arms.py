@@ -18,6 +18,11 @@ from kartrl.runs.compare.stats import CONFIDENCE, N_RESAMPLES, Estimate, estimat
 __all__ = ["ArmStats", "Curve", "group_arms"]
 
 
+_CURVES = {"finish_rate": "eval_finish_rate", "race_time": "eval_race_time",
+           "landmarks": "eval_landmarks"}  # fmt: skip
+"""Curve name -> the :class:`RunMetrics` array it is drawn from."""
+
+
 @dataclass(frozen=True)
 class Curve:
     """An arm's greedy-evaluation curve across seeds, at each evaluated step.
@@ -97,10 +102,11 @@ class ArmStats:
     def curve(
         self, what: str = "finish_rate", confidence: float = CONFIDENCE, n_resamples: int = 2_000
     ) -> Curve:
-        """Mean and bootstrap interval across seeds of ``finish_rate`` or ``race_time`` at each
-        step where a run of the arm was evaluated (runs without a value there are left out)."""
-        if what not in ("finish_rate", "race_time"):
-            raise ValueError(f"unknown curve {what!r}: finish_rate or race_time")
+        """Mean and bootstrap interval across seeds of ``finish_rate``, ``race_time`` or
+        ``landmarks`` at each step where a run of the arm was evaluated (runs without a value
+        there are left out)."""
+        if what not in _CURVES:
+            raise ValueError(f"unknown curve {what!r}: one of {', '.join(_CURVES)}")
         steps = np.array(sorted({int(s) for r in self.runs for s in r.eval_steps}), np.int64)
         mean, low, high, n = (np.full(len(steps), np.nan) for _ in range(4))
         for i, step in enumerate(steps):
@@ -108,7 +114,7 @@ class ArmStats:
             for r in self.runs:
                 hit = np.flatnonzero(r.eval_steps == step)
                 if hit.size:
-                    v = (r.eval_finish_rate if what == "finish_rate" else r.eval_race_time)[hit[0]]
+                    v = getattr(r, _CURVES[what])[hit[0]]
                     if not math.isnan(v):
                         values.append(float(v))
             e = estimate(values, confidence=confidence, n_resamples=n_resamples)

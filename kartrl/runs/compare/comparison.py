@@ -20,7 +20,7 @@ from kartrl.runs.errors import RunError
 __all__ = ["COLUMNS", "Comparison", "compare_runs", "markdown", "markdown_table", "table_cells"]
 
 COLUMNS = ("Arm", "Seeds", "Reached", "Steps to 1st finish", "Episodes to 1st finish",
-           "Eval AUC", "Final finish rate", "Final race time (s)")  # fmt: skip
+           "Eval AUC", "Eval landmarks", "Final finish rate", "Final race time (s)")  # fmt: skip
 """The columns of the table (rich and Markdown alike)."""
 
 
@@ -87,8 +87,10 @@ class Comparison:
                 "finished a training race. Steps and episodes to the first finished training "
                 "race: a run that never finished counts its budget, so a ≥ value is a lower "
                 "bound. Eval AUC: area under the greedy finish rate against env steps, over the "
-                "budget (0..1). Final: the last greedy evaluation; its race time is over the runs "
-                "that finished a race there (how many in brackets), — when none did."
+                "budget (0..1). Eval landmarks: the same area under the landmarks a greedy race "
+                "reached, in landmarks: progress before any race is finished. Final: the last "
+                "greedy evaluation; its race time is over the runs that finished a race there "
+                "(how many in brackets), — when none did."
             ),
         )
         for col in COLUMNS:
@@ -100,8 +102,11 @@ class Comparison:
 
 
 def _estimate(row: dict[str, Any], metric: str) -> Estimate:
-    return Estimate(row[f"{metric}_mean"], row[f"{metric}_low"], row[f"{metric}_high"],
-                    row[f"{metric}_n"], row.get(f"{metric}_censored", 0))  # fmt: skip
+    """The metric's estimate in ``row``; no value where the row has none (a ``--json`` file
+    saved before the metric existed)."""
+    return Estimate(row.get(f"{metric}_mean"), row.get(f"{metric}_low"),
+                    row.get(f"{metric}_high"), row.get(f"{metric}_n", 0),
+                    row.get(f"{metric}_censored", 0))  # fmt: skip
 
 
 def table_cells(row: dict[str, Any]) -> list[str]:
@@ -116,6 +121,7 @@ def table_cells(row: dict[str, Any]) -> list[str]:
         _fmt(_estimate(row, "steps_to_first_finish"), "{:,.0f}"),
         _fmt(_estimate(row, "episodes_to_first_finish"), "{:,.1f}"),
         _fmt(_estimate(row, "auc"), "{:.3f}"),
+        _fmt(_estimate(row, "landmark_auc"), "{:.1f}"),
         _fmt(_estimate(row, "final_finish_rate"), "{:.0%}"),
         race_cell,
     ]

@@ -22,6 +22,7 @@ METRICS = (
     "steps_to_first_finish",
     "episodes_to_first_finish",
     "auc",
+    "landmark_auc",
     "final_finish_rate",
     "final_race_time",
 )
@@ -48,8 +49,12 @@ class RunMetrics:
         eval_steps: steps of the loop's evaluations, ascending.
         eval_finish_rate: their finish rates.
         eval_race_time: their mean race times (NaN where none finished).
+        eval_landmarks: their mean landmarks reached per race (NaN where not recorded).
         auc: area under the finish-rate curve over the budget, in [0, 1] (``None``: no
             evaluations).
+        landmark_auc: area under the landmarks curve over the budget, in landmarks: the mean
+            landmarks a greedy race reached over the run, progress that shows before any race
+            is finished (``None``: no evaluations, or none recorded landmarks).
     """
 
     path: Path
@@ -65,7 +70,9 @@ class RunMetrics:
     eval_steps: np.ndarray
     eval_finish_rate: np.ndarray
     eval_race_time: np.ndarray
+    eval_landmarks: np.ndarray
     auc: float | None
+    landmark_auc: float | None
 
     @property
     def reached(self) -> bool:
@@ -115,35 +122,38 @@ class RunMetrics:
             "steps_to_first_finish": self.steps_to_first_finish,
             "episodes_to_first_finish": self.episodes_to_first_finish,
             "auc": self.auc,
+            "landmark_auc": self.landmark_auc,
             "final_step": int(self.eval_steps[-1]) if len(self.eval_steps) else None,
             "final_finish_rate": self.final_finish_rate,
             "final_race_time": self.final_race_time,
         }
 
 
+_EVAL_COLUMNS = ("finish_rate", "race_time_mean", "landmarks_mean")
+
+
 def _loop_evaluations(table: Mapping[str, np.ndarray], episodes: int, seed: int):
-    """Steps, finish rates and race times of the loop's own evaluation rows, by step (the last
-    row of a step wins)."""
-    by_step: dict[int, tuple[float, float]] = {}
+    """Steps, then finish rates, race times and mean landmarks (NaN where a file has no such
+    column) of the loop's own evaluation rows, by step (the last row of a step wins)."""
+    by_step: dict[int, tuple[float, ...]] = {}
     for i in range(len(table.get("step", ()))):
         row = {k: v[i] for k, v in table.items()}
         if is_loop_row(row, episodes, seed):
-            by_step[int(row["step"])] = (float(row["finish_rate"]), float(row["race_time_mean"]))
+            by_step[int(row["step"])] = tuple(float(row.get(c, math.nan)) for c in _EVAL_COLUMNS)
     steps = np.array(sorted(by_step), np.int64)
-    rate = np.array([by_step[s][0] for s in steps], np.float64)
-    time = np.array([by_step[s][1] for s in steps], np.float64)
-    return steps, rate, time
+    columns = [np.array([by_step[s][j] for s in steps], np.float64) for j in range(3)]
+    return (steps, *columns)
 
 
-def _auc(steps: np.ndarray, rate: np.ndarray, budget: int) -> float | None:
-    """Trapezoid area under ``rate`` against ``steps`` from (0, 0), over ``budget``."""
+def _auc(steps: np.ndarray, values: np.ndarray, budget: int) -> float | None:
+    """Trapezoid area under ``values`` against ``steps`` from (0, 0), over ``budget``
+    (``None``: no step in the budget, or a value there is NaN)."""
     keep = (steps > 0) & (steps <= budget)
-    if not keep.any() or budget <= 0:
+    if not keep.any() or budget <= 0 or np.isnan(values[keep]).any():
         return None
     x = np.concatenate([[0], steps[keep]]).astype(np.float64)
-    y = np.concatenate([[0.0], rate[keep]])
-    area = float(np.sum((x[1:] - x[:-1]) * (y[1:] + y[:-1]) / 2))
-    return min(max(area / budget, 0.0), 1.0)
+    y = np.concatenate([[0.0], values[keep]])
+    return max(float(np.sum((x[1:] - x[:-1]) * (y[1:] + y[:-1]) / 2)) / budget, 0.0)
 
 
 def run_metrics(path: str | Path, arm: str | None = None, budget: int | None = None) -> RunMetrics:
@@ -169,8 +179,10 @@ def run_metrics(path: str | Path, arm: str | None = None, budget: int | None = N
         episodes = {k: v[keep] for k, v in episodes.items()}
         config["run"]["total_steps"] = total
     ckpt_step = store.progress()
-    steps, rate, time = _loop_evaluations(evaluations, cfg.run.eval_episodes, cfg.run.eval_seed)
-    steps, rate, time = steps[steps <= total], rate[steps <= total], time[steps <= total]
+    steps, rate, time, marks = _loop_evaluations(evaluations, cfg.run.eval_episodes,
+                                                 cfg.run.eval_seed)  # fmt: skip
+    within = steps <= total
+    steps, rate, time, marks = steps[within], rate[within], time[within], marks[within]
     covered = max(ckpt_step, int(episodes["step"].max(initial=0)), int(steps.max(initial=0)))
     finished = np.flatnonzero(episodes["finished"].astype(bool))
     first = int(finished[0]) if finished.size else None
@@ -188,5 +200,7 @@ def run_metrics(path: str | Path, arm: str | None = None, budget: int | None = N
         eval_steps=steps,
         eval_finish_rate=rate,
         eval_race_time=time,
+        eval_landmarks=marks,
         auc=_auc(steps, rate, total),
+        landmark_auc=_auc(steps, marks, total),
     )
