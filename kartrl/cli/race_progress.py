@@ -67,8 +67,9 @@ class Series:
             )
         nxt = min(self.ended + 1, self.episodes)
         self._shown = float(self.ended)
+        # drawn now, not at the next tick: a short next race would otherwise hide this result
         self.owner.bars.update(self.task, completed=self.ended, race=f"race {nxt}/{self.episodes}",
-                               last=last, done=finished)  # fmt: skip
+                               last=last, done=finished, refresh=True)  # fmt: skip
 
 
 class RaceProgress:
