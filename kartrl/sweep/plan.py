@@ -182,10 +182,11 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
     short = dict(zip(all_keys, short_keys(all_keys), strict=True))
 
     arms: list[Arm] = []
-    texts_of: list[dict[str, str]] = []
+    grid: dict[str, list[str]] = {k: [] for k in keys}
+    named: list[dict[str, str]] = []  # each listed arm's own fields, as the config reads them
     configs: dict[str, str] = {}  # config JSON -> the first arm that has it
     for row in listed:
-        for combo in itertools.product(*values):
+        for i, combo in enumerate(itertools.product(*values)):
             own = {**row, **dict(zip(keys, combo, strict=True))}
             raw = [f"{k}={value_text(v)}" for k, v in own.items()]
             cfg = build_config(spec.preset, [*overrides, *raw])
@@ -198,18 +199,15 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
                     "--set already has): drop one"
                 )
             arms.append(Arm(name, tuple(f"{k}={t}" for k, t in texts.items())))
-            texts_of.append(texts)
+            if i == 0:
+                named.append({k: texts[k] for k in row})
+            for key in keys:
+                if texts[key] not in grid[key]:
+                    grid[key].append(texts[key])
     names = [a.name for a in arms]
     clash = sorted({n for n in names if names.count(n) > 1})
     if clash:
         raise ValueError(f"the arms or grid values give the same arm twice: {', '.join(clash)}")
-    grid: dict[str, list[str]] = {k: [] for k in keys}
-    for texts in texts_of:
-        for key in keys:
-            if texts[key] not in grid[key]:
-                grid[key].append(texts[key])
-    per_row = len(arms) // len(listed)
-    named = [{k: texts_of[i * per_row][k] for k in row} for i, row in enumerate(listed)]
     runs = [PlannedRun(f"{a.name}/seed-{s}", a.name, s, a.sets) for a in arms for s in seeds]
     plan = SweepPlan(spec.track, spec.preset, grid, seeds, overrides, arms, runs,
                      named if spec.arms else [])  # fmt: skip

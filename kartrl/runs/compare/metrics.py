@@ -141,7 +141,8 @@ def _loop_evaluations(table: Mapping[str, np.ndarray], episodes: int, seed: int)
         if is_loop_row(row, episodes, seed):
             by_step[int(row["step"])] = tuple(float(row.get(c, math.nan)) for c in _EVAL_COLUMNS)
     steps = np.array(sorted(by_step), np.int64)
-    columns = [np.array([by_step[s][j] for s in steps], np.float64) for j in range(3)]
+    columns = [np.array([by_step[s][j] for s in steps], np.float64)
+               for j in range(len(_EVAL_COLUMNS))]  # fmt: skip
     return (steps, *columns)
 
 
