@@ -257,3 +257,31 @@ def test_a_frame_stack_network_trains_and_resumes_exactly(tmp_path):
     assert a.updates == b.updates > 0
     sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_a_step_size_schedule_follows_env_steps_and_resumes_exactly(tmp_path):
+    """learner.lr_decay_steps: each update's step size is the linear schedule's at the env step
+    it was made at, the last ones are lr_end, and a run resumed mid-decay matches a straight one."""
+    from kartrl.runs import RunStore
+    from kartrl.train.schedules import LinearSchedule
+
+    def cfg(total):
+        sets = ["run.checkpoint_every=90", "run.num_envs=3", "learner.replay_ratio=4",
+                "learner.lr_decay_steps=150", "learner.lr_end=1e-5"]  # fmt: skip
+        return build_config("tiny", [f"run.total_steps={total}", *sets])
+
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    a = train(cfg(240), make_env_factory(cfg(240)), run=RunStore.create(straight, cfg(240)))
+    train(cfg(90), make_env_factory(cfg(90)), run=RunStore.create(resumed, cfg(90)))
+    store = RunStore.open(resumed)
+    store.update_config(cfg(240))
+    b = train(cfg(240), make_env_factory(cfg(240)), run=store, resume=True)
+    updates = RunStore.open(straight).read_table("updates")
+    schedule = LinearSchedule(cfg(240).learner.lr, 1e-5, 150)
+    expected = [schedule(int(step) - 3) for step in updates["step"]]  # a row follows 3 env steps
+    assert np.allclose(updates["lr"], expected, rtol=1e-5)
+    assert np.all(np.diff(updates["lr"]) <= 0) and updates["lr"][0] > 1e-4
+    assert np.isclose(updates["lr"][-1], 1e-5)
+    assert np.array_equal(updates["lr"], RunStore.open(resumed).read_table("updates")["lr"])
+    sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)

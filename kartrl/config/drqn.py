@@ -193,6 +193,10 @@ class LearnerConfig:
         average: decay per update of a moving average of the online network that acting,
             evaluations and checkpoints use (``0``: the online network; 0.99-0.999 smooth
             the greedy policy from update to update).
+        lr_decay_steps: env steps over which the step size falls linearly from ``lr`` to
+            ``lr_end``, then stays there (``0``: ``lr`` throughout). One command's version of
+            the shipped models' second stage, trained on at a fifth of the step size.
+        lr_end: the step size at the end of that decay.
     """
 
     learning_starts: int = 2_000
@@ -213,6 +217,8 @@ class LearnerConfig:
     weight_sync_every: int = 25
     value_rescaling: float = 0.0
     average: float = 0.0
+    lr_decay_steps: int = 0
+    lr_end: float = 0.0
 
 
 @dataclass

@@ -193,6 +193,11 @@ class Learner:
             return torch.optim.Adam(params, lr=t.lr, eps=t.optim_eps)
         raise ValueError(f"unknown optimizer {t.optimizer!r}")
 
+    def set_lr(self, value: float) -> None:
+        """The optimiser's step size from the next update on (a schedule's)."""
+        for group in self.optimizer.param_groups:
+            group["lr"] = value
+
     def sync_target(self) -> None:
         """Copy Q into Q'."""
         self.target.load_state_dict(self.online.state_dict())

@@ -1,4 +1,5 @@
-"""Step schedules: linear epsilon decay (1.0 -> 0.1, then 0.1) and importance-sampling beta."""
+"""Step schedules: linear epsilon decay (1.0 -> 0.1, then 0.1), importance-sampling beta and the
+learner's step size."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Exploration", "LinearSchedule", "apex_epsilons", "beta_schedule", "epsilon_schedule"]
+__all__ = [
+    "Exploration",
+    "LinearSchedule",
+    "apex_epsilons",
+    "beta_schedule",
+    "epsilon_schedule",
+    "lr_schedule",
+]
 
 
 @dataclass(frozen=True)
@@ -32,6 +40,14 @@ def epsilon_schedule(explore) -> LinearSchedule:
 def beta_schedule(replay_cfg, total_steps: int) -> LinearSchedule:
     """Importance-sampling exponent, ``beta_start`` -> ``beta_end`` over the whole run."""
     return LinearSchedule(replay_cfg.beta_start, replay_cfg.beta_end, total_steps)
+
+
+def lr_schedule(learner_cfg) -> LinearSchedule | None:
+    """The step size per env step, ``lr`` -> ``lr_end`` over ``lr_decay_steps``; ``None`` when
+    it is constant (the optimiser keeps ``lr``)."""
+    if learner_cfg.lr_decay_steps <= 0:
+        return None
+    return LinearSchedule(learner_cfg.lr, learner_cfg.lr_end, learner_cfg.lr_decay_steps)
 
 
 def apex_epsilons(base: float, alpha: float, n: int) -> np.ndarray:

@@ -27,7 +27,7 @@ from kartrl.train.keeper import RunKeeper, TrainResult, seed_everything
 from kartrl.train.learner import Learner
 from kartrl.train.limiter import ReplayRatio
 from kartrl.train.meter import Throughput, report_status
-from kartrl.train.schedules import Exploration, beta_schedule
+from kartrl.train.schedules import Exploration, beta_schedule, lr_schedule
 
 __all__ = ["Session"]
 
@@ -63,6 +63,7 @@ class Session:
                                      streams=streams)  # fmt: skip
         self.explore = Exploration(cfg.explore, streams)
         self.beta_at = beta_schedule(cfg.replay, cfg.run.total_steps)
+        self.lr_at = lr_schedule(cfg.learner)
         self.ratio = ReplayRatio(cfg)
         self.keeper = RunKeeper(cfg, run, self.report, env_factory, n_actions)
         self.meter = Throughput(0, 0)
@@ -85,11 +86,13 @@ class Session:
 
     def update(self, row_step: int, beta_step: int | None = None) -> None:
         """One gradient step on a minibatch, priorities fed back, an update row at
-        ``row_step`` (the importance-sampling exponent is that of ``beta_step``)."""
+        ``row_step`` (the importance-sampling exponent and the step size are those of
+        ``beta_step``)."""
         lr = self.cfg.learner
-        batch = self.replay.sample(
-            lr.batch_size, self.rng, beta=self.beta_at(row_step if beta_step is None else beta_step)
-        )
+        step = row_step if beta_step is None else beta_step
+        if self.lr_at is not None:
+            self.learner.set_lr(self.lr_at(step))
+        batch = self.replay.sample(lr.batch_size, self.rng, beta=self.beta_at(step))
         info = self.learner.update(batch)
         self.replay.update_priorities(batch, info.abs_td)
         self.report.update({"step": row_step, "loss": info.loss, "mean_q": info.mean_q,
