@@ -261,13 +261,14 @@ def test_a_frame_stack_network_trains_and_resumes_exactly(tmp_path):
 
 def test_a_step_size_schedule_follows_env_steps_and_resumes_exactly(tmp_path):
     """learner.lr_decay_steps: each update's step size is the linear schedule's at the env step
-    it was made at, the last ones are lr_end, and a run resumed mid-decay matches a straight one."""
+    it was made at (lr until lr_decay_start), the last ones are lr_end, and a run resumed
+    mid-decay matches a straight one."""
     from kartrl.runs import RunStore
-    from kartrl.train.schedules import LinearSchedule
 
     def cfg(total):
         sets = ["run.checkpoint_every=90", "run.num_envs=3", "learner.replay_ratio=4",
-                "learner.lr_decay_steps=150", "learner.lr_end=1e-5"]  # fmt: skip
+                "learner.lr_decay_steps=120", "learner.lr_end=1e-5",
+                "learner.lr_decay_start=60"]  # fmt: skip
         return build_config("tiny", [f"run.total_steps={total}", *sets])
 
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
@@ -277,11 +278,11 @@ def test_a_step_size_schedule_follows_env_steps_and_resumes_exactly(tmp_path):
     store.update_config(cfg(240))
     b = train(cfg(240), make_env_factory(cfg(240)), run=store, resume=True)
     updates = RunStore.open(straight).read_table("updates")
-    schedule = LinearSchedule(cfg(240).learner.lr, 1e-5, 150)
-    expected = [schedule(int(step) - 3) for step in updates["step"]]  # a row follows 3 env steps
+    lr = cfg(240).learner.lr
+    steps = updates["step"] - 3  # a row follows the 3 envs' step
+    expected = np.where(steps <= 60, lr, lr + (1e-5 - lr) * np.minimum(steps - 60, 120) / 120)
     assert np.allclose(updates["lr"], expected, rtol=1e-5)
-    assert np.all(np.diff(updates["lr"]) <= 0) and updates["lr"][0] > 1e-4
-    assert np.isclose(updates["lr"][-1], 1e-5)
+    assert np.isclose(updates["lr"][0], lr) and np.isclose(updates["lr"][-1], 1e-5)
     assert np.array_equal(updates["lr"], RunStore.open(resumed).read_table("updates")["lr"])
     sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)

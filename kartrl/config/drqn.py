@@ -197,6 +197,7 @@ class LearnerConfig:
             ``lr_end``, then stays there (``0``: ``lr`` throughout). One command's version of
             the shipped models' second stage, trained on at a fifth of the step size.
         lr_end: the step size at the end of that decay.
+        lr_decay_start: the env step the decay begins at (``lr`` until then).
     """
 
     learning_starts: int = 2_000
@@ -219,6 +220,7 @@ class LearnerConfig:
     average: float = 0.0
     lr_decay_steps: int = 0
     lr_end: float = 0.0
+    lr_decay_start: int = 0
 
 
 @dataclass

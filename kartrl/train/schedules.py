@@ -19,13 +19,16 @@ __all__ = [
 
 @dataclass(frozen=True)
 class LinearSchedule:
-    """``start`` at step 0, linearly to ``end`` at step ``duration``, then ``end``."""
+    """``start`` until step ``delay``, linearly to ``end`` over the next ``duration`` steps,
+    then ``end``."""
 
     start: float
     end: float
     duration: int
+    delay: int = 0
 
     def __call__(self, step: int) -> float:
+        step -= self.delay
         if self.duration <= 0 or step >= self.duration:
             return self.end
         frac = max(step, 0) / self.duration
@@ -43,11 +46,12 @@ def beta_schedule(replay_cfg, total_steps: int) -> LinearSchedule:
 
 
 def lr_schedule(learner_cfg) -> LinearSchedule | None:
-    """The step size per env step, ``lr`` -> ``lr_end`` over ``lr_decay_steps``; ``None`` when
-    it is constant (the optimiser keeps ``lr``)."""
-    if learner_cfg.lr_decay_steps <= 0:
+    """The step size per env step: ``lr`` until ``lr_decay_start``, then linearly to ``lr_end``
+    over ``lr_decay_steps``; ``None`` when it is constant (the optimiser keeps ``lr``)."""
+    t = learner_cfg
+    if t.lr_decay_steps <= 0:
         return None
-    return LinearSchedule(learner_cfg.lr, learner_cfg.lr_end, learner_cfg.lr_decay_steps)
+    return LinearSchedule(t.lr, t.lr_end, t.lr_decay_steps, delay=t.lr_decay_start)
 
 
 def apex_epsilons(base: float, alpha: float, n: int) -> np.ndarray:
