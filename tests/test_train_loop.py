@@ -217,25 +217,30 @@ def test_best_row_ranks_finishes_before_reward_and_keeps_to_its_own_rows():
     assert best_row(table, episodes=10, seed=1000, up_to=5) is None
 
 
+def straight_and_resumed(tmp_path, cfg, total: int, stop: int):
+    """``cfg(total)`` trained straight, and ``cfg(stop)`` trained then resumed to ``total``: both
+    results and both run stores."""
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    a = train(cfg(total), make_env_factory(cfg(total)), run=RunStore.create(straight, cfg(total)))
+    train(cfg(stop), make_env_factory(cfg(stop)), run=RunStore.create(resumed, cfg(stop)))
+    store = RunStore.open(resumed)
+    store.update_config(cfg(total))
+    b = train(cfg(total), make_env_factory(cfg(total)), run=store, resume=True)
+    return a, b, RunStore.open(straight), RunStore.open(resumed)
+
+
 def test_three_envs_resume_exactly_from_a_checkpoint(tmp_path):
     """The vectorized single-process loop: 3 envs, a checkpoint mid-episode, resumed, equals a
     straight run (tables, weights, the replay's streams)."""
-    from kartrl.runs import RunStore
 
     def cfg(total):
         return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=90",
                                      "run.num_envs=3", "learner.replay_ratio=4"])  # fmt: skip
 
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    a = train(cfg(270), make_env_factory(cfg(270)), run=RunStore.create(straight, cfg(270)))
-    train(cfg(90), make_env_factory(cfg(90)), run=RunStore.create(resumed, cfg(90)))
-    store = RunStore.open(resumed)
-    store.update_config(cfg(270))
-    b = train(cfg(270), make_env_factory(cfg(270)), run=store, resume=True)
+    a, b, ta, tb = straight_and_resumed(tmp_path, cfg, 270, 90)
     assert a.steps == b.steps == 270 and a.updates == b.updates > 0
     sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
-    ta, tb = RunStore.open(straight), RunStore.open(resumed)
     for table, column in (("episodes", "reward"), ("episodes", "env"), ("updates", "loss")):
         assert np.array_equal(ta.read_table(table)[column], tb.read_table(table)[column])
 
@@ -243,17 +248,12 @@ def test_three_envs_resume_exactly_from_a_checkpoint(tmp_path):
 def test_a_frame_stack_network_trains_and_resumes_exactly(tmp_path):
     """4 stacked frames and no memory (the study's middle arm): the loop trains it and a
     resume mid-episode carries the past frames on."""
-    from kartrl.runs import RunStore
 
     def cfg(total):
         return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=70",
                                      "model.frame_stack=3", "model.recurrent=false"])  # fmt: skip
 
-    a = train(cfg(140), make_env_factory(cfg(140)), run=RunStore.create(tmp_path / "a", cfg(140)))
-    train(cfg(70), make_env_factory(cfg(70)), run=RunStore.create(tmp_path / "b", cfg(70)))
-    store = RunStore.open(tmp_path / "b")
-    store.update_config(cfg(140))
-    b = train(cfg(140), make_env_factory(cfg(140)), run=store, resume=True)
+    a, b, _, _ = straight_and_resumed(tmp_path, cfg, 140, 70)
     assert a.updates == b.updates > 0
     sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
@@ -263,7 +263,6 @@ def test_a_step_size_schedule_follows_env_steps_and_resumes_exactly(tmp_path):
     """learner.lr_decay_steps: each update's step size is the linear schedule's at the env step
     it was made at (lr until lr_decay_start), the last ones are lr_end, and a run resumed
     mid-decay matches a straight one."""
-    from kartrl.runs import RunStore
 
     def cfg(total):
         sets = ["run.checkpoint_every=90", "run.num_envs=3", "learner.replay_ratio=4",
@@ -271,18 +270,13 @@ def test_a_step_size_schedule_follows_env_steps_and_resumes_exactly(tmp_path):
                 "learner.lr_decay_start=60"]  # fmt: skip
         return build_config("tiny", [f"run.total_steps={total}", *sets])
 
-    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    a = train(cfg(240), make_env_factory(cfg(240)), run=RunStore.create(straight, cfg(240)))
-    train(cfg(90), make_env_factory(cfg(90)), run=RunStore.create(resumed, cfg(90)))
-    store = RunStore.open(resumed)
-    store.update_config(cfg(240))
-    b = train(cfg(240), make_env_factory(cfg(240)), run=store, resume=True)
-    updates = RunStore.open(straight).read_table("updates")
+    a, b, straight, resumed = straight_and_resumed(tmp_path, cfg, 240, 90)
+    updates = straight.read_table("updates")
     lr = cfg(240).learner.lr
     steps = updates["step"] - 3  # a row follows the 3 envs' step
     expected = np.where(steps <= 60, lr, lr + (1e-5 - lr) * np.minimum(steps - 60, 120) / 120)
     assert np.allclose(updates["lr"], expected, rtol=1e-5)
     assert np.isclose(updates["lr"][0], lr) and np.isclose(updates["lr"][-1], 1e-5)
-    assert np.array_equal(updates["lr"], RunStore.open(resumed).read_table("updates")["lr"])
+    assert np.array_equal(updates["lr"], resumed.read_table("updates")["lr"])
     sa, sb = a.learner.state_dict()["online"], b.learner.state_dict()["online"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
