@@ -88,11 +88,10 @@ class Session:
         """One gradient step on a minibatch, priorities fed back, an update row at
         ``row_step`` (the importance-sampling exponent and the step size are those of
         ``beta_step``)."""
-        lr = self.cfg.learner
         step = row_step if beta_step is None else beta_step
         if self.lr_at is not None:
             self.learner.set_lr(self.lr_at(step))
-        batch = self.replay.sample(lr.batch_size, self.rng, beta=self.beta_at(step))
+        batch = self.replay.sample(self.cfg.learner.batch_size, self.rng, beta=self.beta_at(step))
         info = self.learner.update(batch)
         self.replay.update_priorities(batch, info.abs_td)
         self.report.update({"step": row_step, "loss": info.loss, "mean_q": info.mean_q,
