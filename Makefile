@@ -33,10 +33,11 @@ DEMO_RUN ?= runs/demo
 demo: install
 	$(BIN)/kartrl race --agent expert --track all --episodes 3
 	rm -rf $(DEMO_RUN)
-	$(BIN)/kartrl train --track farm --preset cpu --steps 4000 --run-dir $(DEMO_RUN)
-	@echo "The demo trained 4,000 steps to show the loop, not to learn: the race below ends in a"
-	@echo "DNF. A farm DRQN first finishes races after about 200,000 steps (docs/training.md);"
-	@echo "the shipped one finishes: kartrl race --checkpoint models/drqn-farm.h5 --track farm"
+	$(BIN)/kartrl train --track farm --steps 8000 --run-dir $(DEMO_RUN)
+	@echo "The demo trained 8,000 steps to show the loop, not to learn: the race below ends in a"
+	@echo "DNF. kartrl train --track farm (800,000 steps) first finishes races after 306,000 to"
+	@echo "440,000 (docs/training.md); the shipped one finishes:"
+	@echo "  kartrl race --checkpoint models/drqn-farm.h5 --track farm"
 	$(BIN)/kartrl race --agent drqn --checkpoint $(DEMO_RUN) --track farm --episodes 1
 
 bench: install

@@ -1,12 +1,16 @@
 """Does the DRQN learn to drive? Train from scratch, then race it with the paper's protocol.
 
-Trains the ``cpu`` preset (or any preset, with ``--set`` overrides) on one track with kartrl's
-own training loop, and prints at the end: the episode and wall time of the first finished race,
-and the 10-race result (mean race time over finished races, DNFs, start jitter from seeds 0-9)
-of the best checkpoint by the training's own greedy evaluations (``checkpoints/best``, seeds
-1000+, so the races here are not the data it was picked on) and of the final checkpoint.
+Trains the default preset (``fast``, with its settings for the track; any preset with
+``--preset``, any field with ``--set``) on one track with kartrl's own training loop, and
+prints at the end: the episode and wall time of the first finished race, and the 10-race result
+(mean race time over finished races, DNFs, start jitter from seeds 0-9) of the best checkpoint
+by the training's own greedy evaluations (``checkpoints/best``, seeds 1000+, so the races here
+are not the data it was picked on) and of the final checkpoint.
 
     python benchmarks/learn.py --track farm [--steps 400000] [--set learner.n_step=3 ...]
+
+With no options it is ``kartrl train --track farm``: 800k env steps, about 12 minutes on one
+core of the development machine.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ import argparse
 import json
 import time
 
-from kartrl.config import build_config
+from kartrl.config import DEFAULT_PRESET, build_config
 from kartrl.envs.factory import make_env_factory
 from kartrl.evaluate.agents import DRQNAgent
 from kartrl.evaluate.protocol import race
@@ -44,7 +48,7 @@ class FirstFinish(Progress):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--track", default="farm")
-    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--preset", default=DEFAULT_PRESET)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--env-kwargs", default="")

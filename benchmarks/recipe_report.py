@@ -9,7 +9,10 @@ For each run folder given (e.g. every seed of a recipe on every track):
   race: its step and wall minutes;
 * the best checkpoint (``checkpoints/best``) and the final one, each raced ``--races`` times
   from seeds 0-9 (the paper's protocol; no choice ever saw these seeds): races finished and
-  mean race time, and how far the final is from the best (``final/best - 1`` of the race time).
+  mean race time, and how far the final is from the best (``final/best - 1`` of the race time);
+* the first checkpoint that finishes all ``--races`` races from seeds 0-9 (each checkpoint
+  raced in order until one does): its env step, the episodes run by then, and wall minutes.
+  It is a measurement of when a driver appeared, not a choice: nothing is picked by it.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
@@ -55,6 +58,19 @@ def race_checkpoint(path: Path, track: str, races: int) -> dict:
     }
 
 
+def first_full_checkpoint(store: RunStore, track: str, races: int, known: dict) -> dict | None:
+    """The oldest checkpoint that finishes every one of ``races`` races from seeds 0-9.
+
+    ``known`` maps checkpoint file names to results already raced (the best and the final), so
+    that no checkpoint is raced twice.
+    """
+    for path in store.checkpoints():
+        result = known.get(path.name) or race_checkpoint(path, track, races)
+        if result["finished"] == races:
+            return result
+    return None
+
+
 def report(folder: Path, races: int) -> dict:
     store = RunStore.open(folder)
     cfg = store.config
@@ -84,6 +100,13 @@ def report(folder: Path, races: int) -> dict:
     if b and f and b["mean_race_time"] and f["mean_race_time"]:
         gap = round(f["mean_race_time"] / b["mean_race_time"] - 1, 4)
     out["final_vs_best_time"] = gap
+    known = {r["checkpoint"]: r for r in (b, f) if r}
+    full = first_full_checkpoint(store, cfg.env.track, races, known)
+    if full is not None:
+        episodes = store.read_table("episodes")["step"]
+        full = {**full, "episodes": int(np.count_nonzero(episodes <= full["step"])),
+                "minutes": _minutes(full["step"], speed)}  # fmt: skip
+    out["first_full_checkpoint"] = full
     return out
 
 
@@ -103,16 +126,18 @@ def main() -> None:
     use_threads(args.threads)
     rows = [report(folder, args.races) for folder in args.runs]
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
-            "best", "final", "final/best-1")  # fmt: skip
+            "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
+            "min")  # fmt: skip
     print(" | ".join(head))
     for r in rows:
-        b, f = r["best"] or {}, r["final"] or {}
+        b, f, full = r["best"] or {}, r["final"] or {}, r["first_full_checkpoint"] or {}
         cells = (Path(r["run"]).name, r["first_finish_episode"], r["first_finish_step"],
                  r["first_finish_minutes"], r["first_clean_checkpoint_step"],
                  r["first_clean_checkpoint_minutes"],
                  f"{b.get('finished', '—')}/{args.races} {_cell(b.get('mean_race_time'))} s",
                  f"{f.get('finished', '—')}/{args.races} {_cell(f.get('mean_race_time'))} s",
-                 r["final_vs_best_time"])  # fmt: skip
+                 r["final_vs_best_time"], full.get("step"), full.get("episodes"),
+                 full.get("minutes"))  # fmt: skip
         print(" | ".join(_cell(c) for c in cells))
     print(f"threads: {threads_used()}")
     if args.json:

@@ -23,7 +23,7 @@ cleanup() {
 trap cleanup EXIT
 
 "$python" -m kartrl runs export --tensorboard models/drqn-farm-stage1.run.h5 --out "$logdir/farm-stage1"
-"$python" -m kartrl runs export --tensorboard models/drqn-farm.run.h5 --out "$logdir/farm-stage2"
+"$python" -m kartrl runs export --tensorboard models/drqn-farm-two-stage.run.h5 --out "$logdir/farm-stage2"
 
 port=$("$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 "$python" -m tensorboard.main --logdir "$logdir" --host 127.0.0.1 --port "$port" >"$logdir/server.log" 2>&1 &

@@ -14,7 +14,8 @@ from kartrl.errors import KartrlError
 MODELS_DIRS: tuple[Path, ...] = (Path("models"), Path(__file__).resolve().parents[1] / "models")
 """Where shipped models are looked for: the current folder's ``models/``, then the checkout's."""
 
-KINDS = ("drqn", "supervised")
+KINDS = ("drqn", "drqn-fine", "supervised")
+"""``drqn-fine``: a DRQN that drives with the ``fine`` action set (``env.action_set=fine``)."""
 
 
 def shipped_model(kind: str, track: str) -> Path:

@@ -117,7 +117,12 @@ def test_n_vectorized_envs_store_exactly_what_n_single_actors_store():
                      "episode_id", "step_id", "hidden"):  # fmt: skip
             mine = getattr(store, name)[i * ring : i * ring + single.writes[0]]
             theirs = getattr(single, name)[: single.writes[0]]
-            assert np.array_equal(mine, theirs), (i, name)
+            if name == "hidden":  # one LSTM step on a batch of 3 against a batch of 1: the CPU
+                # kernels' sums can differ in the last bit from one run to the next (seen:
+                # 2.4e-7 in 1 run of 12, the actions still the same)
+                assert np.allclose(mine, theirs, rtol=0, atol=1e-6), (i, name)
+            else:
+                assert np.array_equal(mine, theirs), (i, name)
     for i in range(n):  # the episode rows too, env by env
         mine = [(r["reward"], r["length"], r["landmarks"]) for r in rows if r["env"] == i]
         theirs = [(r["reward"], r["length"], r["landmarks"]) for r in single_rows[i]]

@@ -216,6 +216,32 @@ def test_race_compare_is_table_1(tmp_path, tiny_run, monkeypatch):
     assert "1 DNF" in result.output  # the 60-step DRQN does not finish
 
 
+def test_a_fine_action_drqn_has_its_own_table_1_column(tmp_path, tiny_run, monkeypatch):
+    import shutil
+
+    import kartrl.shipped
+
+    fine = tmp_path / "fine"
+    made = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "60", "--run-dir",
+                               str(fine), "--set", "env.action_set=fine"])  # fmt: skip
+    assert made.exit_code == 0, made.output
+    models = tmp_path / "models"
+    models.mkdir()
+    shutil.copy(fine / "checkpoints" / "step_00000060.h5", models / "drqn-fine-farm.h5")
+    monkeypatch.setattr(kartrl.shipped, "MODELS_DIRS", (models,))
+    result = runner.invoke(app, ["race", "--agent", "drqn-fine", "--episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)[0]["agent"] == "drqn-fine"
+    result = runner.invoke(app, ["race", "--compare", "--episodes", "1", "--json"])
+    rows = {row["agent"]: row for row in json.loads(result.output)}
+    assert "races" in rows["drqn-fine"] and "no shipped drqn model" in rows["drqn"]["error"]
+    result = runner.invoke(app, ["race", "--compare", "--episodes", "1"])
+    assert result.exit_code == 0 and "DRQN, fine actions" in result.output
+    # a network that learnt the paper's actions is not raced as a fine one
+    bad = runner.invoke(app, ["race", "--agent", "drqn-fine", "--checkpoint", str(tiny_run)])
+    assert bad.exit_code == 2 and "not 'fine': race it as --agent drqn" in bad.output
+
+
 def test_train_supervised_then_race_it(tmp_path):
     run = tmp_path / "sup"
     result = runner.invoke(app, ["train", "--algo", "supervised", "--preset", "tiny",

@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
-from kartrl.config import PRESETS, Config, build_config, preset, short_keys, value_text
+from kartrl.config import (
+    PRESETS,
+    TRACK_SETTINGS,
+    Config,
+    build_config,
+    preset,
+    short_keys,
+    value_text,
+)
+from kartrl.runs import RunStore, load_checkpoint
+from kartrl.train.start import new_run
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -125,3 +138,49 @@ def test_value_text_reads_back_as_the_same_value():
     again = build_config("cpu", [f"model.{f}={value_text(getattr(cfg.model, f))}"
                                  for f in ("recurrent", "channels", "head")])  # fmt: skip
     assert again.model == cfg.model
+
+
+def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_overrides():
+    farm = build_config(overrides=["env.track=farm"])
+    assert farm.preset == "fast" and farm.obs_shape == (36, 68) and farm.run.num_envs == 8
+    assert farm.env.finish_is_terminal and farm.learner.replay_ratio == 2
+    assert farm.learner.gamma == 0.9 and farm.run.total_steps == 800_000
+    assert (farm.learner.lr_decay_start, farm.learner.lr_decay_steps) == (400_000, 400_000)
+    for track, sets in TRACK_SETTINGS["fast"].items():
+        cfg = build_config("fast", [f"env.track={track}"])
+        assert cfg == farm.with_overrides([f"env.track={track}", *sets]), track
+    mountain = build_config("fast", ["env.track=mountain"])
+    assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 2_400_000
+    # what the user gives wins over the track's settings, whatever the order on the line
+    mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
+    assert mine.learner.gamma == 0.95 and mine.run.total_steps == 9
+    assert mine.learner.lr_decay_start == 1_600_000  # not given: the track's
+    # the settings are for the simulator's tracks, not for another env that takes a track name
+    other = build_config("fast", ["env.kind=mk64", "env.track=mountain"])
+    assert other.learner.gamma == 0.9 and other.run.total_steps == 800_000
+    # other presets have none
+    assert build_config("cpu", ["env.track=mountain"]).learner.gamma == 0.9
+
+
+def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settings(tmp_path):
+    start = new_run(track="mountain", run_dir=tmp_path / "run")
+    start.close()
+    recorded = RunStore.open(tmp_path / "run").config
+    assert recorded == start.cfg and recorded.preset == "fast"
+    assert recorded.env.track == "mountain" and recorded.learner.gamma == 0.97
+
+
+# The shipped DRQNs that came from one command, and that command's options (models/README.md).
+# Their runs were started as --preset cpu with the fast preset's values given by --set, before
+# the preset existed; the test holds the preset to them.
+ONE_COMMAND_MODELS = {
+    "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
+    "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(ONE_COMMAND_MODELS))
+def test_the_shipped_one_command_model_is_what_kartrl_train_builds_today(name):
+    shipped = load_checkpoint(MODELS / name).config.to_dict()
+    today = build_config(overrides=ONE_COMMAND_MODELS[name]).to_dict()
+    assert {**shipped, "preset": "fast"} == today

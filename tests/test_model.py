@@ -136,7 +136,7 @@ def test_memoryless_variant_ignores_the_past():
 # The files store the head at the top level (value.weight, ...); every shipped DRQN has the plain
 # head, the only head kind in models/ (paper and dueling are covered by the tests below).
 SHIPPED_Q = {
-    "drqn-farm.h5": (
+    "drqn-farm-two-stage.h5": (
         [0.6878862977027893, 0.5703878998756409, 0.501223623752594, 0.5666019320487976,
          0.6039978861808777],
         [1.1159508228302002, 0.9402650594711304, 0.9816935658454895, 0.8833941221237183,

@@ -66,7 +66,7 @@ def test_race_takes_the_newest_run_on_the_track_and_latest_run_works(in_tmp):
 
 def test_train_help_shows_its_defaults_and_no_bool_types():
     text = flat(ok("train", "--help"))
-    for option, default in [("--track", "farm"), ("--preset", "cpu"), ("--steps", "the preset's"),
+    for option, default in [("--track", "farm"), ("--preset", "fast"), ("--steps", "the preset's"),
                             ("--seed", "0"), ("--device", "auto"), ("--env", "kart"),
                             ("--threads", "1"), ("--algo", "drqn")]:  # fmt: skip
         shown = rf"{option} .{{0,400}}?\[default: \(?{re.escape(default)}\)?\]"

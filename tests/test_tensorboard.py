@@ -18,7 +18,8 @@ from kartrl.runs import RunStore  # noqa: E402
 from kartrl.runs.tensorboard import TAGS, TensorBoardWriter  # noqa: E402
 
 runner = CliRunner()
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "drqn-farm.run.h5"
+# a run that predates the throughput table, so speed/* is derived from the episode rows
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "drqn-farm-two-stage.run.h5"
 TINY = ["train", "--preset", "tiny", "--steps", "160", "--checkpoint-every", "80",
         "--set", "learner.learning_starts=40", "--set", "run.eval_episodes=1"]  # fmt: skip
 NO_FINISH = {"episode/race_time", "eval/race_time_mean"}  # tiny episodes end before the finish
@@ -79,7 +80,7 @@ def test_export_of_a_shipped_models_run_has_every_tag(tmp_path):
     result = runner.invoke(app, ["runs", "export", "--tensorboard", str(run)])
     assert result.exit_code == 0, result.output
     got = scalars(run / "tb")
-    assert set(got) == set(TAGS)  # speed/* derived: the shipped runs predate the throughput table
+    assert set(got) == set(TAGS)  # speed/* derived: this run predates the throughput table
     assert len(got["episode/reward"]) == 314 and got["eval/reward_mean"][0][0] == 25_000
     rates = [v for _, v in got["speed/env_steps_per_s"]]
     assert rates and all(0 < r < 10_000 for r in rates)

@@ -39,7 +39,12 @@ Track = Annotated[
 ]  # fmt: skip
 Preset = Annotated[
     str | None,
-    typer.Option(metavar="NAME", show_default="cpu", help="paper (GPU), cpu or tiny."),
+    typer.Option(
+        metavar="NAME",
+        show_default="fast",
+        help="fast (the CPU recipe), paper (the paper's numbers, for a GPU), cpu (the first "
+        "CPU recipe) or tiny; with --algo supervised: cpu (its default) or tiny.",
+    ),
 ]
 AsJson = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON instead of a table.")]
 Threads = Annotated[

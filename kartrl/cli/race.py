@@ -24,11 +24,16 @@ from kartrl.cli.race_progress import RaceProgress
 from kartrl.cli.videos import video_files
 from kartrl.errors import KartrlError
 
-RACE_AGENTS = ("drqn", "expert", "supervised", "straight", "random")
+RACE_AGENTS = ("drqn", "drqn-fine", "expert", "supervised", "straight", "random")
 YOUNG = 100_000
-"""A DRQN checkpoint with fewer env steps than this has not had the time to learn: the cpu
-preset's runs first finished a race after 128k to 213k steps (docs/training.md)."""
-TABLE1_AGENTS = {"drqn": "DRQN (kartrl)", "supervised": "Supervised", "expert": "Expert"}
+"""A DRQN checkpoint with fewer env steps than this has not had the time to learn: the earliest
+first finished race of the runs in docs/training.md came after 128k env steps."""
+TABLE1_AGENTS = {
+    "drqn": "DRQN (kartrl)",
+    "drqn-fine": "DRQN, fine actions",
+    "supervised": "Supervised",
+    "expert": "Expert",
+}
 
 
 def race(
@@ -40,7 +45,8 @@ def race(
         typer.Option(
             metavar="NAME",
             help="Who drives: drqn (your newest run on the track, else the shipped model), "
-            "expert, supervised (the shipped model unless --checkpoint), straight or random.",
+            "drqn-fine (a DRQN with the fine actions), expert, supervised (the shipped model "
+            "unless --checkpoint), straight or random.",
         ),
     ] = "drqn",
     checkpoint: Annotated[
@@ -54,7 +60,8 @@ def race(
         bool,
         typer.Option(
             metavar="",
-            help="The paper's Table 1: drqn, supervised and expert side by side (shipped models).",
+            help="The paper's Table 1: drqn, supervised and expert side by side (shipped models), "
+            "and drqn-fine where one is shipped.",
         ),
     ] = False,
     episodes: Annotated[
@@ -138,8 +145,9 @@ def race(
         console.print(race_table(summaries, episodes))
     for path, step in young.items():
         console.print(
-            f"note: {path} has trained {step:,} env steps, too few to drive yet: the cpu "
-            "preset's DRQNs first finished a race after 128k to 213k steps (docs/training.md)",
+            f"note: {path} has trained {step:,} env steps, too few to drive yet: the default "
+            "preset's farm DRQNs first finished a race after 306k to 440k steps "
+            "(docs/training.md)",
             highlight=False,
         )
     for (name, who), spec in videos.items():

@@ -147,6 +147,7 @@ def train(
         raise fail(f"unknown algo {algo!r}: choose drqn or supervised")
 
     with user_errors():
+        from kartrl.config.presets import DEFAULT_PRESET  # lazy: CLI start-up
         from kartrl.runs.tensorboard import check_tensorboard  # lazy: CLI start-up
         from kartrl.train.start import new_run, resume_run  # lazy: CLI start-up
 
@@ -168,9 +169,10 @@ def train(
         else:
             if (env or "kart") == "kart":
                 parse_tracks(track or "farm")
-            start = new_run(preset=preset or "cpu", track=track or "farm", env=env or "kart",
-                            env_kwargs=env_kwargs, seed=seed or 0, overrides=overrides or [],
-                            init_from=init_from, run_dir=run_dir, steps=steps,
+            start = new_run(preset=preset or DEFAULT_PRESET, track=track or "farm",
+                            env=env or "kart", env_kwargs=env_kwargs, seed=seed or 0,
+                            overrides=overrides or [], init_from=init_from, run_dir=run_dir,
+                            steps=steps,
                             checkpoint_every=checkpoint_every, device=device,
                             threads=threads, envs=envs, actors=actors)  # fmt: skip
         result = _train_in_terminal(start, tensorboard)

@@ -22,11 +22,20 @@ from kartrl.config.engine import (
     short_keys,
     value_text,
 )
-from kartrl.config.presets import PRESETS, apply_overrides, build_config, preset
+from kartrl.config.presets import (
+    DEFAULT_PRESET,
+    PRESETS,
+    TRACK_SETTINGS,
+    apply_overrides,
+    build_config,
+    preset,
+)
 
 __all__ = [
+    "DEFAULT_PRESET",
     "LEGACY",
     "PRESETS",
+    "TRACK_SETTINGS",
     "RULES",
     "Config",
     "EnvConfig",

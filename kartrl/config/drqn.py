@@ -34,7 +34,9 @@ Example::
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from kartrl.config.checks import RULES
 from kartrl.config.engine import SectionedConfig, check_rules
@@ -318,6 +320,23 @@ class Config(SectionedConfig):
     run: RunConfig = field(default_factory=RunConfig)
 
     LEGACY = LEGACY
+    TRACK_SETTINGS: ClassVar[dict[str, dict[str, tuple[str, ...]]]] = {}
+
+    @classmethod
+    def build(cls, preset_name: str, overrides: Iterable[str] = ()) -> Config:
+        """The named preset with ``"key=value"`` overrides applied (what the CLI calls).
+
+        When the preset has settings for the chosen track of the built-in simulator
+        (:data:`kartrl.config.presets.TRACK_SETTINGS`), they go in first and the overrides
+        after them, so that anything given by hand wins.
+        """
+        overrides = list(overrides)
+        cfg = super().build(preset_name, overrides)
+        if cfg.env.kind == "kart":
+            track_sets = cls.TRACK_SETTINGS.get(preset_name, {}).get(cfg.env.track, ())
+            if track_sets:
+                cfg = super().build(preset_name, [*track_sets, *overrides])
+        return cfg
 
     def __post_init__(self) -> None:
         self.validate()

@@ -1,15 +1,24 @@
 """The DRQN's presets, and building a config from one with overrides.
 
-Three presets exist:
+Four presets exist:
 
 ``paper``
     The numbers of Chen et al. (320x240 grey input, the 32-64-128-256 conv stack, LSTM of 900,
     minibatch 40, sequences of 8 with a burn-in of 4, 10 000-frame replay, reward-proportional
     priority, gamma 0.9, RMSProp, epsilon 1.0 -> 0.1, target copy every N episodes). Meant for a
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
-``cpu`` (default)
-    Same kernels, strides, heads and sequence scheme, but 72x136 grey input, narrower channels
-    (16-32-32-64) and an LSTM of 128, so that env, actor and learner run on two cores. 72x136 is
+``fast`` (default)
+    The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
+    farm its driver stays to the end of the run, on raceway and mountain not yet): the ``cpu``
+    preset's network and departures at a 36x68 input (the convs still tile the frame and end in
+    the same 1x2 map, left and right apart), 8 envs stepped together with a replay ratio of 2,
+    the finish learnt as terminal, 800k env steps with the step size held at 2.5e-4 to 400k and
+    then falling to 5e-5. On the simulator's raceway and mountain it trains longer, and on
+    mountain with gamma 0.97 (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+``cpu``
+    The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
+    and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
+    128, so that env, actor and learner run on two cores. 72x136 is
     chosen so that the stride-4 convs and the pools tile the whole frame (at 60x80 conv2 would
     never see the bottom 40% of the image, at 72x96 the right quarter) and the final 1x2 map
     keeps left and right apart; see :mod:`kartrl.model`. Minibatch 16 x 8 and one update per 8
@@ -34,7 +43,14 @@ from kartrl.config.drqn import (
     RunConfig,
 )
 
-__all__ = ["PRESETS", "apply_overrides", "build_config", "preset"]
+__all__ = [
+    "DEFAULT_PRESET",
+    "PRESETS",
+    "TRACK_SETTINGS",
+    "apply_overrides",
+    "build_config",
+    "preset",
+]
 
 
 def _paper() -> Config:
@@ -75,6 +91,26 @@ def _cpu() -> Config:
     )
 
 
+def _fast() -> Config:
+    # The default (docs/training.md, "The fast preset"): the cpu preset's network at half its
+    # input (36x68, where a driver came three to four times sooner than at 72x136), 8 envs
+    # stepped together at a replay ratio of 2, the finish learnt as terminal, and a step size
+    # held at 2.5e-4 until 400k and then falling to 5e-5 at 800k. On farm the driver it finds
+    # stayed to the end of the run in 3 seeds of 3. Raceway and mountain: TRACK_SETTINGS.
+    cfg = _cpu()
+    cfg.preset = "fast"
+    cfg.env.obs_height, cfg.env.obs_width = 36, 68
+    cfg.env.finish_is_terminal = True
+    cfg.learner.replay_ratio = 2.0
+    cfg.learner.lr_decay_start, cfg.learner.lr_decay_steps = 400_000, 400_000
+    cfg.learner.lr_end = 5e-5
+    cfg.run.num_envs = 8
+    cfg.run.total_steps = 800_000
+    cfg.run.checkpoint_every = 100_000
+    cfg.validate()
+    return cfg
+
+
 def _tiny() -> Config:
     return Config(
         preset="tiny",
@@ -93,8 +129,35 @@ def _tiny() -> Config:
     )
 
 
-PRESETS = {"paper": _paper, "cpu": _cpu, "tiny": _tiny}
+PRESETS = {"paper": _paper, "cpu": _cpu, "fast": _fast, "tiny": _tiny}
 Config.PRESETS = PRESETS
+
+TRACK_SETTINGS = {
+    "fast": {
+        # Raceway's driver comes later than farm's: 800k with farm's schedule found none in
+        # seed 0 (13 landmarks of 120 from 200k on); 1.6M found one in every seed, though none
+        # held to the final checkpoint.
+        "raceway": (
+            "run.total_steps=1600000",
+            "learner.lr_decay_start=1200000",
+            "learner.lr_decay_steps=400000",
+        ),
+        # Mountain's bends need braking well before them: gamma 0.9 (a horizon of about 1.3 s)
+        # found no driver there by 800k in any seed; gamma 0.97 finished training races in
+        # every seed by 1.6M.
+        "mountain": (
+            "learner.gamma=0.97",
+            "run.total_steps=2400000",
+            "learner.lr_decay_start=1600000",
+            "learner.lr_decay_steps=800000",
+        ),
+    },
+}
+"""Per preset, per track of the built-in simulator: overrides that go in before the user's."""
+Config.TRACK_SETTINGS = TRACK_SETTINGS
+
+DEFAULT_PRESET = "fast"
+"""What ``kartrl train`` and ``kartrl sweep`` use when no ``--preset`` is given."""
 
 
 def preset(name: str) -> Config:
@@ -102,7 +165,9 @@ def preset(name: str) -> Config:
     return Config.from_preset(name)
 
 
-def build_config(preset_name: str = "cpu", overrides: list[str] | tuple[str, ...] = ()) -> Config:
+def build_config(
+    preset_name: str = DEFAULT_PRESET, overrides: list[str] | tuple[str, ...] = ()
+) -> Config:
     """The named preset with ``"key=value"`` overrides applied (what the CLI calls)."""
     return Config.build(preset_name, overrides)
 

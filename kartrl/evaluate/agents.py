@@ -160,7 +160,22 @@ class SupervisedAgent:
         return drive_action(self.net.stick(frame))
 
 
-LEARNED = {"drqn": DRQNAgent.load, "supervised": SupervisedAgent}
+def fine_drqn(checkpoint: str | Path) -> DRQNAgent:
+    """A DRQN that drives with the ``fine`` actions, named ``drqn-fine`` in race tables.
+
+    Raises:
+        KartrlError: the checkpoint's network learnt another action set.
+    """
+    agent = DRQNAgent.load(checkpoint)
+    actions = agent.config.env.action_set
+    if actions != "fine":
+        raise KartrlError(f"{checkpoint} drives with the {actions!r} actions, not 'fine': race "
+                          "it as --agent drqn")  # fmt: skip
+    agent.name = "drqn-fine"
+    return agent
+
+
+LEARNED = {"drqn": DRQNAgent.load, "drqn-fine": fine_drqn, "supervised": SupervisedAgent}
 """The learned agents by name: ``load(checkpoint)``."""
 
 LATEST_RUN = "latest-run"

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from kartrl.config.presets import DEFAULT_PRESET
+
 try:
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
@@ -53,7 +55,7 @@ class SweepSpec:
     """
 
     track: str = "farm"
-    preset: str = "cpu"
+    preset: str = DEFAULT_PRESET
     grid: dict[str, list[Any]] = field(default_factory=dict)
     seeds: list[int] = field(default_factory=lambda: [0])
     overrides: list[str] = field(default_factory=list)

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from kartrl.config import Config, apply_overrides, build_config
+from kartrl.config import DEFAULT_PRESET, Config, apply_overrides, build_config
 from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.factory import make_env_factory
 from kartrl.envs.registry import env_label, parse_env
@@ -82,7 +82,7 @@ def check_ray(cfg: Config) -> None:
 
 def new_run(
     *,
-    preset: str = "cpu",
+    preset: str = DEFAULT_PRESET,
     track: str = "farm",
     env: str = "kart",
     env_kwargs: str | None = None,
