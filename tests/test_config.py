@@ -8,10 +8,12 @@ from pathlib import Path
 import pytest
 
 from kartrl.config import (
+    DEFAULT_PRESET,
     PRESETS,
     TRACK_SETTINGS,
     Config,
     build_config,
+    default_preset,
     preset,
     short_keys,
     value_text,
@@ -184,3 +186,13 @@ def test_the_shipped_one_command_model_is_what_kartrl_train_builds_today(name):
     shipped = load_checkpoint(MODELS / name).config.to_dict()
     today = build_config(overrides=ONE_COMMAND_MODELS[name]).to_dict()
     assert {**shipped, "preset": "fast"} == today
+
+
+def test_the_default_preset_is_fast_on_the_simulator_and_cpu_on_other_envs(tmp_path):
+    assert default_preset("kart") == DEFAULT_PRESET == "fast"
+    assert {default_preset(kind) for kind in ("mk64", "carracing", "gym")} == {"cpu"}
+    pytest.importorskip("Box2D")
+    start = new_run(env="carracing", run_dir=tmp_path / "run")
+    start.close()
+    recorded = RunStore.open(tmp_path / "run").config
+    assert recorded.preset == "cpu" and recorded.run.num_envs == 1

@@ -66,9 +66,10 @@ def test_race_takes_the_newest_run_on_the_track_and_latest_run_works(in_tmp):
 
 def test_train_help_shows_its_defaults_and_no_bool_types():
     text = flat(ok("train", "--help"))
-    for option, default in [("--track", "farm"), ("--preset", "fast"), ("--steps", "the preset's"),
-                            ("--seed", "0"), ("--device", "auto"), ("--env", "kart"),
-                            ("--threads", "1"), ("--algo", "drqn")]:  # fmt: skip
+    for option, default in [("--track", "farm"),
+                            ("--preset", "fast; cpu with an --env other than kart"),
+                            ("--steps", "the preset's"), ("--seed", "0"), ("--device", "auto"),
+                            ("--env", "kart"), ("--threads", "1"), ("--algo", "drqn")]:  # fmt: skip
         shown = rf"{option} .{{0,400}}?\[default: \(?{re.escape(default)}\)?\]"
         assert re.search(shown, text), option
     for command in ("", "train", "race", "eval", "visualize", "runs", "runs list", "runs show"):

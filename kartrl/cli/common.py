@@ -41,9 +41,10 @@ Preset = Annotated[
     str | None,
     typer.Option(
         metavar="NAME",
-        show_default="fast",
+        show_default="fast; cpu with an --env other than kart",
         help="fast (the CPU recipe), paper (the paper's numbers, for a GPU), cpu (the first "
-        "CPU recipe) or tiny; with --algo supervised: cpu (its default) or tiny.",
+        "CPU recipe, one env at a time) or tiny; with --algo supervised: cpu (its default) or "
+        "tiny.",
     ),
 ]
 AsJson = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON instead of a table.")]

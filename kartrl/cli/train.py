@@ -147,7 +147,6 @@ def train(
         raise fail(f"unknown algo {algo!r}: choose drqn or supervised")
 
     with user_errors():
-        from kartrl.config.presets import DEFAULT_PRESET  # lazy: CLI start-up
         from kartrl.runs.tensorboard import check_tensorboard  # lazy: CLI start-up
         from kartrl.train.start import new_run, resume_run  # lazy: CLI start-up
 
@@ -169,7 +168,7 @@ def train(
         else:
             if (env or "kart") == "kart":
                 parse_tracks(track or "farm")
-            start = new_run(preset=preset or DEFAULT_PRESET, track=track or "farm",
+            start = new_run(preset=preset, track=track or "farm",
                             env=env or "kart", env_kwargs=env_kwargs, seed=seed or 0,
                             overrides=overrides or [], init_from=init_from, run_dir=run_dir,
                             steps=steps,

@@ -28,6 +28,7 @@ from kartrl.config.presets import (
     TRACK_SETTINGS,
     apply_overrides,
     build_config,
+    default_preset,
     preset,
 )
 
@@ -47,6 +48,7 @@ __all__ = [
     "RunConfig",
     "SectionedConfig",
     "apply_overrides",
+    "default_preset",
     "build_config",
     "check_rules",
     "choice",

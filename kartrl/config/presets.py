@@ -49,6 +49,7 @@ __all__ = [
     "TRACK_SETTINGS",
     "apply_overrides",
     "build_config",
+    "default_preset",
     "preset",
 ]
 
@@ -157,7 +158,15 @@ TRACK_SETTINGS = {
 Config.TRACK_SETTINGS = TRACK_SETTINGS
 
 DEFAULT_PRESET = "fast"
-"""What ``kartrl train`` and ``kartrl sweep`` use when no ``--preset`` is given."""
+"""What ``kartrl train`` and ``kartrl sweep`` use on the built-in simulator when no ``--preset``
+is given."""
+
+
+def default_preset(env_kind: str = "kart") -> str:
+    """The preset of a run given none: ``fast`` on the built-in simulator, where it was measured;
+    ``cpu`` on every other env kind, whose one env at a time it was measured with (Mario Kart 64
+    through gym-mupen64plus runs one emulator per host: its controller port is fixed)."""
+    return DEFAULT_PRESET if env_kind == "kart" else "cpu"
 
 
 def preset(name: str) -> Config:

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from kartrl.config import DEFAULT_PRESET, Config, apply_overrides, build_config
+from kartrl.config import Config, apply_overrides, build_config, default_preset
 from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.factory import make_env_factory
 from kartrl.envs.registry import env_label, parse_env
@@ -82,7 +82,7 @@ def check_ray(cfg: Config) -> None:
 
 def new_run(
     *,
-    preset: str = DEFAULT_PRESET,
+    preset: str | None = None,
     track: str = "farm",
     env: str = "kart",
     env_kwargs: str | None = None,
@@ -98,11 +98,13 @@ def new_run(
     actors: int | None = None,
 ) -> RunStart:
     """Check everything, then create the run folder (default ``runs/<label>-<preset>-<time>``).
+    No ``preset``: the env kind's default (:func:`kartrl.config.default_preset`).
 
     Raises:
         ValueError, KartrlError, RunError: bad input, said in one line; nothing is created.
     """
     kind, _ = parse_env(env)
+    preset = preset or default_preset(kind.name)
     sets = [f"env.track={track}", f"run.seed={seed}", f"env.kind={env}",
             *_changes(steps=steps, checkpoint_every=checkpoint_every, device=device,
                       threads=threads, envs=envs, actors=actors), *overrides]  # fmt: skip
