@@ -118,9 +118,10 @@ def test_n_vectorized_envs_store_exactly_what_n_single_actors_store():
             mine = getattr(store, name)[i * ring : i * ring + single.writes[0]]
             theirs = getattr(single, name)[: single.writes[0]]
             if name == "hidden":  # one LSTM step on a batch of 3 against a batch of 1: the CPU
-                # kernels' sums can differ in the last bit from one run to the next (seen:
-                # 2.4e-7 in 1 run of 12, the actions still the same)
-                assert np.allclose(mine, theirs, rtol=0, atol=1e-6), (i, name)
+                # kernels' sums can differ in the last bit from one run to the next, and the
+                # recurrence carries it on (seen: up to 4.8e-7 in 40 runs here, over 1e-6 once
+                # in CI, the actions the same); a stream mixed up would differ by far more
+                assert np.allclose(mine, theirs, rtol=0, atol=1e-4), (i, name)
             else:
                 assert np.array_equal(mine, theirs), (i, name)
     for i in range(n):  # the episode rows too, env by env
