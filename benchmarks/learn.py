@@ -9,8 +9,8 @@ are not the data it was picked on) and of the final checkpoint.
 
     python benchmarks/learn.py --track farm [--steps 400000] [--set learner.n_step=3 ...]
 
-With no options it is ``kartrl train --track farm``: 800k env steps, about 12 minutes on one
-core of the development machine.
+With no options it is ``kartrl train --track farm``: 800k env steps, 11 to 24 minutes on one
+core of the 2-core development machine, with one or two other runs beside it.
 """
 
 from __future__ import annotations
