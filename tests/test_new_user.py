@@ -76,6 +76,14 @@ def test_train_help_shows_its_defaults_and_no_bool_types():
         assert "<bool>" not in ok(*command.split(), "--help"), command
 
 
+def test_sweep_help_names_its_own_preset_default():
+    # a sweep runs the built-in simulator only (env.kind is kartrl train's), so its default is
+    # fast, with no word of other envs or of --algo, which it does not have
+    text = flat(ok("sweep", "--help"))
+    assert re.search(r"--preset .{0,400}?\[default: \(?fast\)?\]", text)
+    assert "--env other than" not in text and "--algo" not in text
+
+
 def test_supervised_runs_are_listed_and_shown(tmp_path):
     runs = tmp_path / "runs"
     ok("train", "--algo", "supervised", "--preset", "tiny", "--run-dir", str(runs / "sup"))

@@ -18,6 +18,7 @@ __all__ = [
     "Command",
     "Group",
     "Preset",
+    "SweepPreset",
     "Track",
     "Threads",
     "console",
@@ -37,15 +38,21 @@ Track = Annotated[
     typer.Option(metavar="TRACK", show_default="farm",
                  help="farm, raceway, mountain or a track .json file."),
 ]  # fmt: skip
+_PRESETS_HELP = (
+    "fast (the CPU recipe), paper (the paper's numbers, for a GPU), cpu (the first CPU recipe, "
+    "one env at a time) or tiny"
+)
 Preset = Annotated[
     str | None,
     typer.Option(
         metavar="NAME",
         show_default="fast; cpu with an --env other than kart",
-        help="fast (the CPU recipe), paper (the paper's numbers, for a GPU), cpu (the first "
-        "CPU recipe, one env at a time) or tiny; with --algo supervised: cpu (its default) or "
-        "tiny.",
+        help=f"{_PRESETS_HELP}; with --algo supervised: cpu (its default) or tiny.",
     ),
+]
+SweepPreset = Annotated[
+    str | None,
+    typer.Option(metavar="NAME", show_default="fast", help=f"{_PRESETS_HELP}."),
 ]
 AsJson = Annotated[bool, typer.Option("--json", metavar="", help="Print JSON instead of a table.")]
 Threads = Annotated[

@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from kartrl.cli.common import Preset, Track, console, fail, parse_tracks, say, user_errors
+from kartrl.cli.common import SweepPreset, Track, console, fail, parse_tracks, say, user_errors
 from kartrl.progress import Progress
 
 
@@ -32,7 +32,7 @@ def sweep(
         ),
     ],
     track: Track = None,
-    preset: Preset = None,
+    preset: SweepPreset = None,
     grid: Annotated[
         list[str] | None,
         typer.Option(
