@@ -241,8 +241,11 @@ def test_each_priority_mode_samples_what_it_always_sampled(mode):
 
 
 # Every 8th update loss of the tiny preset per priority mode (62 updates), from before the modes
-# became classes. On the development machine they are equal bit for bit (all 62 were compared
-# with ==); the tolerance only leaves room for another CPU's float rounding.
+# became classes. On the development machine they were equal bit for bit (all 62 compared with
+# ==). On another CPU (an AMD EPYC) td's last three differ by up to 8.1e-5 of their value: its
+# priorities are the TD errors, so rounding compounds there. A change in what is sampled moves
+# the losses by far more (at the third value the three modes differ by a quarter or more), so
+# 1e-3 still catches it.
 TINY_LOSSES = {  # run.torch_threads=1 (the default): the same on any machine
     "uniform": [0.09504126757383347, 0.09375642985105515, 0.0008613946847617626,
                 0.00035001171636395156, 0.0005100113921798766, 0.0006575047154910862,
@@ -266,7 +269,7 @@ def test_tiny_training_losses_per_priority_mode_are_unchanged(mode):
     train(cfg, make_env_factory(cfg), progress=progress)
     losses = [row["loss"] for row in progress.updates]
     assert len(losses) == 62
-    assert losses[::8] == pytest.approx(TINY_LOSSES[mode], rel=1e-6, abs=0)
+    assert losses[::8] == pytest.approx(TINY_LOSSES[mode], rel=1e-3, abs=0)
 
 
 def test_snapshot_keys_are_the_same_for_every_mode_and_old_ones_load():
