@@ -246,7 +246,7 @@ def test_each_priority_mode_samples_what_it_always_sampled(mode):
 # priorities are the TD errors, so rounding compounds there. A change in what is sampled moves
 # the losses by far more (at the third value the three modes differ by a quarter or more), so
 # 1e-3 still catches it.
-TINY_LOSSES = {  # run.torch_threads=1 (the default): the same on any machine
+TINY_LOSSES = {  # run.torch_threads=1 (the default), so no thread count changes the sums
     "uniform": [0.09504126757383347, 0.09375642985105515, 0.0008613946847617626,
                 0.00035001171636395156, 0.0005100113921798766, 0.0006575047154910862,
                 0.0007014835136942565, 0.0003856495313812047],
