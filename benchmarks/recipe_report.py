@@ -13,6 +13,8 @@ For each run folder given (e.g. every seed of a recipe on every track):
 * the first checkpoint that finishes all ``--races`` races from seeds 0-9 (each checkpoint
   raced in order until one does): its env step, the episodes run by then, and wall minutes.
   It is a measurement of when a driver appeared, not a choice: nothing is picked by it.
+  ``--no-scan`` leaves it out (``null`` in the JSON): a run that never drives races every
+  checkpoint, which on raceway is most of an hour on two cores.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
@@ -71,7 +73,7 @@ def first_full_checkpoint(store: RunStore, track: str, races: int, known: dict) 
     return None
 
 
-def report(folder: Path, races: int) -> dict:
+def report(folder: Path, races: int, scan: bool = True) -> dict:
     store = RunStore.open(folder)
     cfg = store.config
     throughput = store.read_table("throughput")
@@ -101,12 +103,13 @@ def report(folder: Path, races: int) -> dict:
         gap = round(f["mean_race_time"] / b["mean_race_time"] - 1, 4)
     out["final_vs_best_time"] = gap
     known = {r["checkpoint"]: r for r in (b, f) if r}
-    full = first_full_checkpoint(store, cfg.env.track, races, known)
+    full = first_full_checkpoint(store, cfg.env.track, races, known) if scan else None
     if full is not None:
         episodes = store.read_table("episodes")["step"]
         full = {**full, "episodes": int(np.count_nonzero(episodes <= full["step"])),
                 "minutes": _minutes(full["step"], speed)}  # fmt: skip
     out["first_full_checkpoint"] = full
+    out["scanned"] = scan
     return out
 
 
@@ -122,9 +125,15 @@ def main() -> None:
     parser.add_argument("--races", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="write every figure here")
+    parser.add_argument(
+        "--scan",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="race the checkpoints in order for the first that finishes all",
+    )
     args = parser.parse_args()
     use_threads(args.threads)
-    rows = [report(folder, args.races) for folder in args.runs]
+    rows = [report(folder, args.races, args.scan) for folder in args.runs]
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
             "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
             "min")  # fmt: skip
@@ -136,7 +145,8 @@ def main() -> None:
                  r["first_clean_checkpoint_minutes"],
                  f"{b.get('finished', '—')}/{args.races} {_cell(b.get('mean_race_time'))} s",
                  f"{f.get('finished', '—')}/{args.races} {_cell(f.get('mean_race_time'))} s",
-                 r["final_vs_best_time"], full.get("step"), full.get("episodes"),
+                 r["final_vs_best_time"], full.get("step", "—" if r["scanned"] else "not scanned"),
+                 full.get("episodes"),
                  full.get("minutes"))  # fmt: skip
         print(" | ".join(_cell(c) for c in cells))
     print(f"threads: {threads_used()}")
