@@ -6,6 +6,7 @@ import importlib.util
 
 import numpy as np
 import torch
+from run_files import ROOT, tiny_config
 
 from kartrl.config import preset
 from kartrl.envs.factory import make_env_factory
@@ -13,9 +14,9 @@ from kartrl.evaluate.agents import DRQNAgent
 from kartrl.model import DRQN
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.train import train
-from tests.run_files import ROOT, tiny_config
 
-_spec = importlib.util.spec_from_file_location("race_variants", ROOT / "benchmarks/race_variants.py")
+SCRIPT = ROOT / "benchmarks" / "race_variants.py"
+_spec = importlib.util.spec_from_file_location("race_variants", SCRIPT)
 race_variants = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(race_variants)
 
