@@ -153,6 +153,8 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
         assert cfg == farm.with_overrides([f"env.track={track}", *sets]), track
     mountain = build_config("fast", ["env.track=mountain"])
     assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 2_400_000
+    raceway = build_config("fast", ["env.track=raceway"])
+    assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
     assert mine.learner.gamma == 0.95 and mine.run.total_steps == 9

@@ -13,8 +13,8 @@ Four presets exist:
     preset's network and departures at a 36x68 input (the convs still tile the frame and end in
     the same 1x2 map, left and right apart), 8 envs stepped together with a replay ratio of 2,
     the finish learnt as terminal, 800k env steps with the step size held at 2.5e-4 to 400k and
-    then falling to 5e-5. On the simulator's raceway and mountain it trains longer, and on
-    mountain with gamma 0.97 (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    then falling to 5e-5. On the simulator's raceway and mountain it trains longer, with
+    gamma 0.97 (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -136,9 +136,12 @@ Config.PRESETS = PRESETS
 TRACK_SETTINGS = {
     "fast": {
         # Raceway's driver comes later than farm's: 800k with farm's schedule found none in
-        # seed 0 (13 landmarks of 120 from 200k on); 1.6M found one in every seed, though none
-        # held to the final checkpoint.
+        # seed 0 (13 landmarks of 120 from 200k on). At gamma 0.9, 1.6M found one in every
+        # seed, and none held to the final checkpoint: its races ended at the one hairpin,
+        # where the expert brakes from 22 to 12 m/s. Gamma 0.97 (a horizon of about 4.4 s
+        # instead of 1.3 s) held the driver to the final checkpoint in 3 seeds of 3.
         "raceway": (
+            "learner.gamma=0.97",
             "run.total_steps=1600000",
             "learner.lr_decay_start=1200000",
             "learner.lr_decay_steps=400000",
