@@ -9,7 +9,7 @@ Four presets exist:
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
 ``fast`` (default)
     The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
-    farm its driver stays to the end of the run, on raceway and mountain not yet): the ``cpu``
+    farm and raceway its driver stays to the end of the run, on mountain not yet): the ``cpu``
     preset's network and departures at a 36x68 input (the convs still tile the frame and end in
     the same 1x2 map, left and right apart), 8 envs stepped together with a replay ratio of 2,
     the finish learnt as terminal, 800k env steps with the step size held at 2.5e-4 to 400k and
