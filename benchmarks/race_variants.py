@@ -67,10 +67,10 @@ def averaged_agent(paths: list[Path]) -> DRQNAgent:
 
 def line(label: str, agent: DRQNAgent, races: int) -> str:
     summary = race(agent, agent.config.env.track, episodes=races, seed=0)
-    times = summary.finished_times
-    mean = f"{np.mean(times):.2f} s" if times else "—"
+    mean = "—" if summary.mean_time is None else f"{summary.mean_time:.2f} s"
     landmarks = np.mean([r.landmarks for r in summary.races])
-    return f"{label}: {len(times)}/{races} finished, {mean}, landmarks {landmarks:.1f}"
+    finished = len(summary.finished_times)
+    return f"{label}: {finished}/{races} finished, {mean}, landmarks {landmarks:.1f}"
 
 
 def main() -> None:

@@ -13,8 +13,8 @@ For each run folder given (e.g. every seed of a recipe on every track):
 * the first checkpoint that finishes all ``--races`` races from seeds 0-9 (each checkpoint
   raced in order until one does): its env step, the episodes run by then, and wall minutes.
   It is a measurement of when a driver appeared, not a choice: nothing is picked by it.
-  ``--no-scan`` leaves it out (``null`` in the JSON): a run that never drives races every
-  checkpoint, which on raceway is most of an hour on two cores.
+  ``--no-scan`` leaves it out (``null`` in the JSON), since for a run that never drives the
+  scan races every checkpoint.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
