@@ -1,0 +1,83 @@
+"""What does an exploration rate alone cost on each track? The expert, made to explore.
+
+The expert (pure pursuit on the true pose, planned for half stick, its controller rounded to the
+paper's five actions, held for 4 frames as the DRQN's are) races with each decision replaced,
+with probability ε, by one of the five actions drawn uniformly: what an ε-greedy actor does
+around a perfect greedy policy. A track where the expert stops finishing at the training ε is
+one whose training races seldom reach their later laps, whatever the network has learnt.
+
+    python benchmarks/explore_cost.py                        # 20 races, ε 0, 0.01, 0.03, 0.1
+    python benchmarks/explore_cost.py --tracks mountain --eps 0.1,0.05 --races 50
+
+It prints, per track and ε: races finished from seeds 0 to N-1, their mean race time and the
+mean landmarks reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from kartrl.baselines.expert import ExpertDriver
+from kartrl.envs.actions import action_set
+from kartrl.envs.kart import make_env
+from kartrl.evaluate.protocol import race
+from kartrl.visualize.frames import nearest_action
+
+
+class ExploringExpert:
+    """A race agent: the rounded expert, each decision random with probability ``epsilon``."""
+
+    def __init__(self, epsilon: float, seed: int = 0, actions: str = "paper", frame_skip: int = 4):
+        self.name = f"expert at epsilon {epsilon:g}"
+        self.epsilon = float(epsilon)
+        self.actions = actions
+        self.frame_skip = frame_skip
+        self.vectors = action_set(actions)[1]
+        self.rng = np.random.default_rng(seed)
+        self.expert: ExpertDriver | None = None
+
+    def make_env(self, track: str, render_mode: str | None):
+        return make_env(
+            track,
+            obs_size=(32, 32),
+            frame_skip=self.frame_skip,
+            action_set=self.actions,
+            start_jitter=True,
+            render_mode=render_mode,
+        )
+
+    def reset(self, env) -> None:
+        sim = env.unwrapped
+        self.expert = ExpertDriver(sim.track, sim.params, max_stick=0.5)
+        self.expert.reset()
+
+    def act(self, obs, info) -> int:
+        action = nearest_action(self.expert.act(info["pose"]), self.vectors)
+        if self.rng.random() < self.epsilon:
+            action = int(self.rng.integers(len(self.vectors)))
+        return action
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tracks", default="farm,raceway,mountain")
+    parser.add_argument("--eps", default="0,0.01,0.03,0.1", help="rates, comma-separated")
+    parser.add_argument("--races", type=int, default=20, help="races per setting, seeds 0 to N-1")
+    args = parser.parse_args()
+
+    for track in args.tracks.split(","):
+        for eps in (float(e) for e in args.eps.split(",")):
+            summary = race(ExploringExpert(eps), track, episodes=args.races, seed=0)
+            landmarks = np.mean([r.landmarks for r in summary.races])
+            done = args.races - summary.dnf
+            time = f"{summary.mean_time:7.2f} s" if summary.mean_time is not None else "      -"
+            print(
+                f"{track:9s} ε {eps:<5g} finished {done:3d}/{args.races}  {time}"
+                f"  landmarks {landmarks:6.1f}"
+            )
+
+
+if __name__ == "__main__":
+    main()
