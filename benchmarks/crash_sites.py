@@ -22,7 +22,7 @@ import numpy as np
 from kartrl.baselines.expert import ExpertDriver
 from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.sim.kart_env import KartEnv
-from kartrl.runs import RunStore
+from kartrl.runs import RunError, RunStore
 
 
 def ends_by_landmark(episodes: dict[str, np.ndarray], per_lap: int, after: int) -> np.ndarray:
@@ -58,7 +58,10 @@ def main() -> None:
 
     speeds: dict[tuple, np.ndarray] = {}
     for run in args.runs:
-        store = RunStore.open(run)
+        try:
+            store = RunStore.open(run)
+        except RunError as err:
+            raise SystemExit(f"crash_sites.py: {err}") from None
         cfg = store.config
         if cfg.env.kind != "kart":
             raise SystemExit(f"{run}: env {cfg.env.kind!r} has no landmarks; the simulator only")
