@@ -19,24 +19,22 @@ import argparse
 
 import numpy as np
 
-from kartrl.baselines.expert import ExpertDriver
 from kartrl.envs.actions import action_set
 from kartrl.envs.kart import make_env
 from kartrl.evaluate.protocol import race
-from kartrl.visualize.frames import nearest_action
+from kartrl.visualize.frames import ExpertOnActions
 
 
-class ExploringExpert:
+class ExploringExpert(ExpertOnActions):
     """A race agent: the rounded expert, each decision random with probability ``epsilon``."""
 
     def __init__(self, epsilon: float, seed: int = 0, actions: str = "paper", frame_skip: int = 4):
+        super().__init__(action_set(actions)[1])
         self.name = f"expert at epsilon {epsilon:g}"
         self.epsilon = float(epsilon)
         self.actions = actions
         self.frame_skip = frame_skip
-        self.vectors = action_set(actions)[1]
         self.rng = np.random.default_rng(seed)
-        self.expert: ExpertDriver | None = None
 
     def make_env(self, track: str, render_mode: str | None):
         return make_env(
@@ -48,13 +46,8 @@ class ExploringExpert:
             render_mode=render_mode,
         )
 
-    def reset(self, env) -> None:
-        sim = env.unwrapped
-        self.expert = ExpertDriver(sim.track, sim.params, max_stick=0.5)
-        self.expert.reset()
-
     def act(self, obs, info) -> int:
-        action = nearest_action(self.expert.act(info["pose"]), self.vectors)
+        action = super().act(obs, info)
         if self.rng.random() < self.epsilon:
             action = int(self.rng.integers(len(self.vectors)))
         return action
