@@ -1,13 +1,15 @@
 """What does an exploration rate alone cost on each track? The expert, made to explore.
 
 The expert (pure pursuit on the true pose, planned for half stick, its controller rounded to the
-paper's five actions, held for 4 frames as the DRQN's are) races with each decision replaced,
-with probability ε, by one of the five actions drawn uniformly: what an ε-greedy actor does
+paper's five actions or, with ``--actions fine``, to the nine steering positions of the fine set,
+held for 4 frames as the DRQN's are) races with each decision replaced, with probability ε, by
+one of the set's actions drawn uniformly: what an ε-greedy actor does
 around a perfect greedy policy. A track where the expert stops finishing at the training ε is
 one whose training races seldom reach their later laps, whatever the network has learnt.
 
     python benchmarks/explore_cost.py                        # 20 races, ε 0, 0.01, 0.03, 0.1
     python benchmarks/explore_cost.py --tracks mountain --eps 0.1,0.05 --races 50
+    python benchmarks/explore_cost.py --tracks mountain --actions fine   # 9 steering positions
 
 It prints, per track and ε: races finished from seeds 0 to N-1, their mean race time and the
 mean landmarks reached.
@@ -58,11 +60,12 @@ def main() -> None:
     parser.add_argument("--tracks", default="farm,raceway,mountain")
     parser.add_argument("--eps", default="0,0.01,0.03,0.1", help="rates, comma-separated")
     parser.add_argument("--races", type=int, default=20, help="races per setting, seeds 0 to N-1")
+    parser.add_argument("--actions", default="paper", help="action set the expert is rounded to")
     args = parser.parse_args()
 
     for track in args.tracks.split(","):
         for eps in (float(e) for e in args.eps.split(",")):
-            summary = race(ExploringExpert(eps), track, episodes=args.races, seed=0)
+            summary = race(ExploringExpert(eps, actions=args.actions), track, episodes=args.races, seed=0)
             landmarks = np.mean([r.landmarks for r in summary.races])
             done = args.races - summary.dnf
             time = f"{summary.mean_time:7.2f} s" if summary.mean_time is not None else "      -"

@@ -73,3 +73,16 @@ def test_the_exploring_expert_finishes_at_zero_and_explores_at_one():
         env.close()
     counts = np.bincount(actions, minlength=5)
     assert counts.min() > 70  # uniform over the five: 100 each
+
+
+def test_the_exploring_expert_rounds_to_the_fine_actions_when_asked():
+    agent = explore_cost.ExploringExpert(1.0, seed=3, actions="fine")
+    env = agent.make_env("farm", None)
+    try:
+        assert env.action_space.n == 11
+        _, info = env.reset(seed=0)
+        agent.reset(env)
+        actions = [agent.act(None, info) for _ in range(1100)]
+    finally:
+        env.close()
+    assert np.bincount(actions, minlength=11).min() > 60  # uniform over the eleven: 100 each
