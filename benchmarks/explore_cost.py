@@ -61,11 +61,17 @@ def main() -> None:
     parser.add_argument("--eps", default="0,0.01,0.03,0.1", help="rates, comma-separated")
     parser.add_argument("--races", type=int, default=20, help="races per setting, seeds 0 to N-1")
     parser.add_argument("--actions", default="paper", help="action set the expert is rounded to")
+    parser.add_argument("--frame-skip", type=int, default=4, help="frames each decision is held")
     args = parser.parse_args()
 
     for track in args.tracks.split(","):
         for eps in (float(e) for e in args.eps.split(",")):
-            summary = race(ExploringExpert(eps, actions=args.actions), track, episodes=args.races, seed=0)
+            summary = race(
+                ExploringExpert(eps, actions=args.actions, frame_skip=args.frame_skip),
+                track,
+                episodes=args.races,
+                seed=0,
+            )
             landmarks = np.mean([r.landmarks for r in summary.races])
             done = args.races - summary.dnf
             time = f"{summary.mean_time:7.2f} s" if summary.mean_time is not None else "      -"
