@@ -27,7 +27,7 @@ import torch
 from kartrl.evaluate.agents import DRQNAgent
 from kartrl.evaluate.protocol import race
 from kartrl.machine import use_threads
-from kartrl.runs import load_checkpoint
+from kartrl.runs import load_checkpoint, mean_weights
 from kartrl.train.policy import epsilon_greedy
 
 
@@ -50,18 +50,11 @@ class WindowAgent(DRQNAgent):
 
 
 def averaged_agent(paths: list[Path]) -> DRQNAgent:
-    """The agent of the mean weights of ``paths`` (same network section); the last one's
-    config and non-float buffers."""
+    """The agent of the mean weights of ``paths`` (:func:`kartrl.runs.mean_weights`), with the
+    last one's config."""
     ckpts = [load_checkpoint(p) for p in paths]
-    states = [c.model.state_dict() for c in ckpts]
-    mean = {
-        k: (sum(s[k].double() for s in states) / len(states)).to(v.dtype)
-        if v.is_floating_point()
-        else v
-        for k, v in states[-1].items()
-    }
     model = ckpts[-1].model
-    model.load_state_dict(mean)
+    model.load_state_dict(mean_weights(ckpts))
     return DRQNAgent(model, ckpts[-1].config)
 
 

@@ -15,11 +15,14 @@ For each run folder given (e.g. every seed of a recipe on every track):
   It is a measurement of when a driver appeared, not a choice: nothing is picked by it.
   ``--no-scan`` leaves it out (``null`` in the JSON), since for a run that never drives the
   scan races every checkpoint.
+* with ``--average K``, the mean of the run's last K checkpoints' weights
+  (``kartrl runs export RUN --average K``), raced the same way as the best and the final.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
 
     python benchmarks/recipe_report.py /work/runs/c1-farm-s* --races 10 --json farm.json
+    python benchmarks/recipe_report.py RUNS --races 10 --no-scan --average 4
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +40,7 @@ from kartrl.evaluate.protocol import race
 from kartrl.machine import threads_used, use_threads
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.compare import RunMetrics, run_metrics
+from kartrl.runs.summary import tail_average
 
 
 def _minutes(step: float | None, speed: float | None) -> float | None:
@@ -73,7 +78,15 @@ def first_full_checkpoint(store: RunStore, track: str, races: int, known: dict) 
     return None
 
 
-def report(folder: Path, races: int, scan: bool = True) -> dict:
+def race_tail_average(folder: Path, track: str, races: int, last: int) -> dict:
+    """The mean of the run's last ``last`` checkpoints, raced like one checkpoint."""
+    with tempfile.TemporaryDirectory(prefix="kartrl-average-") as tmp:
+        mean, names = tail_average(folder, last, Path(tmp) / f"mean_of_last_{last}.h5")
+        return {**race_checkpoint(mean, track, races), "checkpoint": f"mean of {last}",
+                "averaged_from": names}  # fmt: skip
+
+
+def report(folder: Path, races: int, scan: bool = True, average: int = 0) -> dict:
     store = RunStore.open(folder)
     cfg = store.config
     throughput = store.read_table("throughput")
@@ -102,6 +115,8 @@ def report(folder: Path, races: int, scan: bool = True) -> dict:
     if b and f and b["mean_race_time"] and f["mean_race_time"]:
         gap = round(f["mean_race_time"] / b["mean_race_time"] - 1, 4)
     out["final_vs_best_time"] = gap
+    out["tail_average"] = race_tail_average(folder, cfg.env.track, races, average) if average \
+        else None  # fmt: skip
     known = {r["checkpoint"]: r for r in (b, f) if r}
     full = first_full_checkpoint(store, cfg.env.track, races, known) if scan else None
     if full is not None:
@@ -131,12 +146,15 @@ def main() -> None:
         default=True,
         help="race the checkpoints in order for the first that finishes all",
     )
+    parser.add_argument(
+        "--average", type=int, default=0, metavar="K", help="race the mean of the last K too"
+    )
     args = parser.parse_args()
     use_threads(args.threads)
-    rows = [report(folder, args.races, args.scan) for folder in args.runs]
+    rows = [report(folder, args.races, args.scan, args.average) for folder in args.runs]
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
             "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
-            "min")  # fmt: skip
+            "min") + ((f"mean of last {args.average}",) if args.average else ())  # fmt: skip
     print(" | ".join(head))
     for r in rows:
         b, f, full = r["best"] or {}, r["final"] or {}, r["first_full_checkpoint"] or {}
@@ -148,6 +166,9 @@ def main() -> None:
                  r["final_vs_best_time"], full.get("step", "—" if r["scanned"] else "not scanned"),
                  full.get("episodes"),
                  full.get("minutes"))  # fmt: skip
+        if r["tail_average"]:
+            a = r["tail_average"]
+            cells += (f"{a['finished']}/{args.races} {_cell(a['mean_race_time'])} s",)
         print(" | ".join(_cell(c) for c in cells))
     print(f"threads: {threads_used()}")
     if args.json:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import tempfile
 from pathlib import Path
 from typing import Annotated
 
@@ -113,6 +114,15 @@ def runs_export(
             help="Which checkpoint file (RUN/checkpoints/best for the best evaluated one).",
         ),
     ] = None,
+    average: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            metavar="K",
+            help="Ship the mean of the run's last K checkpoints' weights instead of one "
+            "checkpoint (docs/training.md, tail averaging).",
+        ),
+    ] = 0,
     races: Annotated[
         int,
         typer.Option(
@@ -129,18 +139,25 @@ def runs_export(
         return export_tensorboard_command(run, out, checkpoint, force)
     if out is None:
         raise fail("--out FILE is needed: the model file to write")
-    with user_errors():
+    if average and checkpoint:
+        raise fail("give --checkpoint or --average, not both")
+    with user_errors(), tempfile.TemporaryDirectory(prefix="kartrl-export-") as tmp:
         from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
-        from kartrl.runs.summary import export_model, export_paths  # lazy: CLI start-up
+        from kartrl.runs.summary import export_model, export_paths, tail_average  # lazy
 
         taken = [str(p) for p in export_paths(out).values() if p.exists()]
         if taken and not force:
             raise ValueError(f"{', '.join(taken)} exist: pass --force to overwrite")
+        averaged_from = None
+        if average:
+            mean = Path(tmp) / f"mean_of_last_{average}.h5"
+            checkpoint, averaged_from = tail_average(run, average, mean)
         evaluation = None
         if races:
             source = checkpoint or run
-            evaluation = evaluate(source, episodes=races, store=False).to_dict()
-        paths = export_model(run, out, checkpoint=checkpoint, evaluation=evaluation)
+            evaluation = evaluate(str(source), episodes=races, store=False).to_dict()
+        paths = export_model(run, out, checkpoint=checkpoint, evaluation=evaluation,
+                             averaged_from=averaged_from)  # fmt: skip
     for kind, path in paths.items():
         console.print(f"{kind:>5}: {path}")
     if evaluation:

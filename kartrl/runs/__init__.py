@@ -3,7 +3,14 @@
 See :mod:`kartrl.runs.schema` for the on-disk layout.
 """
 
-from kartrl.runs.checkpoint import Checkpoint, load_checkpoint, resolve_checkpoint, save_checkpoint
+from kartrl.runs.checkpoint import (
+    Checkpoint,
+    average_checkpoints,
+    load_checkpoint,
+    mean_weights,
+    resolve_checkpoint,
+    save_checkpoint,
+)
 from kartrl.runs.errors import RunError
 from kartrl.runs.schema import EPISODE_FIELDS, EVAL_FIELDS, SCHEMA_VERSION, UPDATE_FIELDS
 from kartrl.runs.store import RunStore
@@ -16,7 +23,9 @@ __all__ = [
     "RunStore",
     "SCHEMA_VERSION",
     "UPDATE_FIELDS",
+    "average_checkpoints",
     "load_checkpoint",
+    "mean_weights",
     "resolve_checkpoint",
     "save_checkpoint",
 ]

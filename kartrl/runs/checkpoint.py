@@ -34,7 +34,14 @@ from kartrl.runs.h5safe import (
 )
 from kartrl.runs.schema import CHECKPOINT_KIND, SCHEMA_VERSION
 
-__all__ = ["Checkpoint", "save_checkpoint", "load_checkpoint", "resolve_checkpoint"]
+__all__ = [
+    "Checkpoint",
+    "average_checkpoints",
+    "load_checkpoint",
+    "mean_weights",
+    "resolve_checkpoint",
+    "save_checkpoint",
+]
 
 
 @dataclass
@@ -306,3 +313,46 @@ def load_checkpoint(
         actor=actor,
         replay_snapshot=snapshot,
     )
+
+
+# --- averaging ------------------------------------------------------------------------------
+def mean_weights(checkpoints: list[Checkpoint]) -> dict[str, torch.Tensor]:
+    """The element-wise mean of the acting networks' weights (stochastic weight averaging over
+    checkpoints, Izmailov et al. 2018); integer buffers are the last checkpoint's.
+
+    Raises:
+        RunError: no checkpoints, or checkpoints of different networks.
+    """
+    if not checkpoints:
+        raise RunError("no checkpoints to average")
+    last = checkpoints[-1]
+    for ckpt in checkpoints[:-1]:
+        if (ckpt.config.obs_shape, ckpt.config.model, ckpt.n_actions) != (
+            last.config.obs_shape,
+            last.config.model,
+            last.n_actions,
+        ):
+            raise RunError(f"{ckpt.path} and {last.path} hold different networks: cannot average")
+    states = [c.model.state_dict() for c in checkpoints]
+    return {
+        k: (sum(s[k].double() for s in states) / len(states)).to(v.dtype)
+        if v.is_floating_point()
+        else v
+        for k, v in states[-1].items()
+    }
+
+
+def average_checkpoints(paths: list[str | Path], out: str | Path) -> Path:
+    """Write to ``out`` a checkpoint whose network is the mean of ``paths``' acting networks.
+
+    The file races, evaluates, visualises and exports like any checkpoint: it keeps the last
+    checkpoint's config, step and counters, with the mean weights as both online and target
+    network and no optimiser, actor or replay state (training from it starts those afresh, as
+    ``--init-from`` does).
+    """
+    ckpts = [load_checkpoint(p) for p in paths]
+    mean = mean_weights(ckpts)
+    last = ckpts[-1]
+    learner = {"online": mean, "target": mean, "counters": last.counters}
+    return save_checkpoint(out, config=last.config, n_actions=last.n_actions, step=last.step,
+                           learner=learner, epsilon=last.epsilon)  # fmt: skip

@@ -21,7 +21,7 @@ from kartrl.baselines.supervised.files import MODEL_KIND as SUPERVISED_MODEL_KIN
 from kartrl.baselines.supervised.files import RUN_KIND as SUPERVISED_RUN_KIND
 from kartrl.baselines.supervised.files import SCHEMA_VERSION as SUPERVISED_SCHEMA
 from kartrl.envs.registry import env_label
-from kartrl.runs.checkpoint import load_checkpoint, resolve_checkpoint
+from kartrl.runs.checkpoint import average_checkpoints, load_checkpoint, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.h5safe import file_kind, members, open_kartrl_file, read_array
 from kartrl.runs.store import RunStore
@@ -210,11 +210,28 @@ def export_paths(out: str | Path) -> dict[str, Path]:
     return {"model": out, "run": Path(f"{stem}.run.h5"), "log": Path(f"{stem}.log.json")}
 
 
+def tail_average(run: str | Path, last: int, out: str | Path) -> tuple[Path, list[str]]:
+    """Write to ``out`` the mean of the run's last ``last`` checkpoints' networks (see
+    :func:`kartrl.runs.checkpoint.average_checkpoints`); returns it and the files averaged.
+
+    Raises:
+        RunError: not a run, or fewer than ``last`` checkpoints in it.
+    """
+    if last < 1:
+        raise ValueError(f"the checkpoints to average must be at least 1, got {last}")
+    kept = RunStore.open(run).checkpoints()
+    if len(kept) < last:
+        raise RunError(f"{run} holds {len(kept)} checkpoint(s), fewer than the {last} to average")
+    chosen = kept[-last:]
+    return average_checkpoints(chosen, out), [p.name for p in chosen]
+
+
 def export_model(
     run: str | Path,
     out: str | Path,
     checkpoint: str | Path | None = None,
     evaluation: dict[str, Any] | None = None,
+    averaged_from: list[str] | None = None,
 ) -> dict[str, Path]:
     """Ship a run's model: the checkpoint, the run's tables and a JSON log beside it.
 
@@ -223,6 +240,8 @@ def export_model(
     (the run summary, which checkpoint it is, and ``evaluation`` when given). Copies go through
     temporary files, so a cut-off export never leaves a half model. Existing files are
     replaced: callers that must not overwrite check :func:`export_paths` first.
+    ``averaged_from`` names the run's checkpoints that ``checkpoint`` is the mean of
+    (:func:`tail_average`), for the log.
     """
     run = Path(run)
     info = summarize_run(run)
@@ -230,8 +249,11 @@ def export_model(
     ckpt = load_checkpoint(source)  # refuses damaged or foreign files before anything is written
     paths = export_paths(out)
     paths["model"].parent.mkdir(parents=True, exist_ok=True)
-    log = {"source_run": str(run), "checkpoint": source.name, "step": ckpt.step, **info,
+    name = f"mean of {', '.join(averaged_from)}" if averaged_from else source.name
+    log = {"source_run": str(run), "checkpoint": name, "step": ckpt.step, **info,
            "evaluation": evaluation}  # fmt: skip
+    if averaged_from:
+        log["averaged_from"] = list(averaged_from)
     for target, copy_from in ((paths["model"], source), (paths["run"], run / RunStore.FILE)):
         tmp = target.with_name(target.name + ".tmp")
         shutil.copyfile(copy_from, tmp)

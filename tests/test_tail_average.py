@@ -1,0 +1,107 @@
+"""The mean of a run's last checkpoints: the core averaging, `kartrl runs export --average`, and
+benchmarks/recipe_report.py's column for it."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+import torch
+from run_files import ROOT, tiny_config
+from typer.testing import CliRunner
+
+from kartrl.cli import app
+from kartrl.config import build_config
+from kartrl.envs.factory import make_env_factory
+from kartrl.runs import RunError, RunStore, average_checkpoints, load_checkpoint, mean_weights
+from kartrl.train import train
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def three_checkpoints(tmp_path_factory):
+    run = tmp_path_factory.mktemp("avg") / "run"
+    cfg = tiny_config(300, 100)
+    train(cfg, make_env_factory(cfg), run=RunStore.create(run, cfg))
+    paths = RunStore.open(run).checkpoints()
+    assert [load_checkpoint(p).step for p in paths] == [100, 200, 300]
+    return run
+
+
+def test_the_average_checkpoint_holds_the_mean_weights_and_the_last_ones_step(
+    three_checkpoints, tmp_path
+):
+    paths = RunStore.open(three_checkpoints).checkpoints()[-2:]
+    a, b = (load_checkpoint(p) for p in paths)
+    out = average_checkpoints(paths, tmp_path / "mean.h5")
+    mean = load_checkpoint(out)
+    assert mean.step == b.step == 300 and mean.config == b.config
+    assert mean.optimizer_state is None and mean.actor is None
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert any(not torch.equal(sa[k], sb[k]) for k in sa)  # the two checkpoints differ
+    for key, value in mean.model.state_dict().items():
+        if value.is_floating_point():
+            torch.testing.assert_close(value, (sa[key] + sb[key]) / 2)
+            torch.testing.assert_close(mean.target_state[key], value)
+
+
+def test_checkpoints_of_different_networks_are_not_averaged(three_checkpoints, tmp_path):
+    other = build_config("tiny", ["model.lstm_hidden=8", "run.total_steps=100",
+                                  "run.checkpoint_every=100"])  # fmt: skip
+    train(other, make_env_factory(other), run=RunStore.create(tmp_path / "other", other))
+    ckpts = [load_checkpoint(three_checkpoints), load_checkpoint(tmp_path / "other")]
+    with pytest.raises(RunError, match="different networks"):
+        mean_weights(ckpts)
+    with pytest.raises(RunError, match="no checkpoints"):
+        mean_weights([])
+
+
+def test_runs_export_average_ships_the_mean_of_the_last_k(three_checkpoints, tmp_path):
+    out = tmp_path / "models" / "drqn-farm.h5"
+    result = runner.invoke(app, ["runs", "export", str(three_checkpoints), "--out", str(out),
+                                 "--average", "2", "--races", "1"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    log = json.loads(out.with_suffix(".log.json").read_text())
+    assert log["averaged_from"] == ["step_00000200.h5", "step_00000300.h5"]
+    assert log["checkpoint"] == "mean of step_00000200.h5, step_00000300.h5"
+    assert log["step"] == 300 and log["evaluation"]["episodes"] == 1
+    paths = RunStore.open(three_checkpoints).checkpoints()[-2:]
+    expect = mean_weights([load_checkpoint(p) for p in paths])
+    for key, value in load_checkpoint(out).model.state_dict().items():
+        torch.testing.assert_close(value, expect[key])
+    result = runner.invoke(app, ["race", "--checkpoint", str(out), "--episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--average", "4"], "fewer than the 4 to average"),
+        (["--average", "2", "--checkpoint", "x.h5"], "not both"),
+    ],
+)
+def test_runs_export_average_refuses_in_one_line_and_writes_nothing(
+    three_checkpoints, tmp_path, extra, message
+):
+    out = tmp_path / "m.h5"
+    result = runner.invoke(app, ["runs", "export", str(three_checkpoints), "--out", str(out),
+                                 "--races", "0", *extra])  # fmt: skip
+    assert result.exit_code == 2, result.output
+    assert message in result.output and len(result.output.strip().splitlines()) == 1
+    assert not list(tmp_path.iterdir())
+
+
+def test_recipe_report_races_the_tail_average(three_checkpoints):
+    spec = importlib.util.spec_from_file_location(
+        "recipe_report", ROOT / "benchmarks" / "recipe_report.py"
+    )
+    recipe_report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe_report)
+    row = recipe_report.report(three_checkpoints, races=1, scan=False, average=3)
+    tail = row["tail_average"]
+    assert tail["averaged_from"] == ["step_00000100.h5", "step_00000200.h5", "step_00000300.h5"]
+    assert tail["checkpoint"] == "mean of 3" and tail["step"] == 300
+    assert 0 <= tail["finished"] <= 1
+    assert recipe_report.report(three_checkpoints, races=1, scan=False)["tail_average"] is None
