@@ -180,6 +180,7 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
+    "drqn-fine-mountain.h5": ["env.track=mountain", "run.seed=2", "env.action_set=fine"],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],
 }
 
