@@ -181,6 +181,7 @@ ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
     "drqn-fine-mountain.h5": ["env.track=mountain", "run.seed=2", "env.action_set=fine"],
+    "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine"],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],
 }
 
