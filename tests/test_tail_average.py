@@ -105,3 +105,12 @@ def test_recipe_report_races_the_tail_average(three_checkpoints):
     assert tail["checkpoint"] == "mean of 3" and tail["step"] == 300
     assert 0 <= tail["finished"] <= 1
     assert recipe_report.report(three_checkpoints, races=1, scan=False)["tail_average"] is None
+
+
+def test_a_new_run_starts_from_the_average(three_checkpoints, tmp_path):
+    mean = average_checkpoints(RunStore.open(three_checkpoints).checkpoints(), tmp_path / "m.h5")
+    run = tmp_path / "warm"
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "60", "--run-dir",
+                                 str(run), "--init-from", str(mean)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert RunStore.open(run).config.run.init_from == str(mean)
