@@ -143,7 +143,8 @@ def runs_export(
         raise fail("give --checkpoint or --average, not both")
     with user_errors(), tempfile.TemporaryDirectory(prefix="kartrl-export-") as tmp:
         from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
-        from kartrl.runs.summary import export_model, export_paths, tail_average  # lazy
+        # lazy: CLI start-up
+        from kartrl.runs.summary import export_model, export_paths, tail_average
 
         taken = [str(p) for p in export_paths(out).values() if p.exists()]
         if taken and not force:
