@@ -143,6 +143,7 @@ def runs_export(
         raise fail("give --checkpoint or --average, not both")
     with user_errors(), tempfile.TemporaryDirectory(prefix="kartrl-export-") as tmp:
         from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
+
         # lazy: CLI start-up
         from kartrl.runs.summary import export_model, export_paths, tail_average
 
