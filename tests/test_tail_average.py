@@ -67,6 +67,7 @@ def test_runs_export_average_ships_the_mean_of_the_last_k(three_checkpoints, tmp
     assert log["averaged_from"] == ["step_00000200.h5", "step_00000300.h5"]
     assert log["checkpoint"] == "mean of step_00000200.h5, step_00000300.h5"
     assert log["step"] == 300 and log["evaluation"]["episodes"] == 1
+    assert log["evaluation"]["checkpoint"] == log["checkpoint"]
     paths = RunStore.open(three_checkpoints).checkpoints()[-2:]
     expect = mean_weights([load_checkpoint(p) for p in paths])
     for key, value in load_checkpoint(out).model.state_dict().items():
