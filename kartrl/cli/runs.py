@@ -158,8 +158,6 @@ def runs_export(
         if races:
             source = checkpoint or run
             evaluation = evaluate(str(source), episodes=races, store=False).to_dict()
-            if averaged_from:  # not the temporary file's path
-                evaluation["checkpoint"] = f"mean of {', '.join(averaged_from)}"
         paths = export_model(run, out, checkpoint=checkpoint, evaluation=evaluation,
                              averaged_from=averaged_from)  # fmt: skip
     for kind, path in paths.items():

@@ -241,7 +241,7 @@ def export_model(
     temporary files, so a cut-off export never leaves a half model. Existing files are
     replaced: callers that must not overwrite check :func:`export_paths` first.
     ``averaged_from`` names the run's checkpoints that ``checkpoint`` is the mean of
-    (:func:`tail_average`), for the log.
+    (:func:`tail_average`): the log, and the evaluation in it, name them instead of that file.
     """
     run = Path(run)
     info = summarize_run(run)
@@ -249,7 +249,11 @@ def export_model(
     ckpt = load_checkpoint(source)  # refuses damaged or foreign files before anything is written
     paths = export_paths(out)
     paths["model"].parent.mkdir(parents=True, exist_ok=True)
-    name = f"mean of {', '.join(averaged_from)}" if averaged_from else source.name
+    name = source.name
+    if averaged_from:
+        name = f"mean of {', '.join(averaged_from)}"
+        if evaluation is not None:  # it raced a temporary file: name what it is the mean of
+            evaluation = {**evaluation, "checkpoint": name}
     log = {"source_run": str(run), "checkpoint": name, "step": ckpt.step, **info,
            "evaluation": evaluation}  # fmt: skip
     if averaged_from:
