@@ -1,4 +1,5 @@
-"""The machine a command runs on: the torch device and the number of intra-op threads.
+"""The machine a command runs on: the torch device, the number of intra-op threads, and the
+software and processor that a run's numbers depend on.
 
 Threads: with torch's default (one per core), any other load on a small machine collapses
 throughput, since every process then oversubscribes the cores (measured on 2 cores: a farm
@@ -11,10 +12,20 @@ training loop use one thread unless told otherwise (``--threads``, ``run.torch_t
 from __future__ import annotations
 
 import os
+import platform
+import sys
 
+import numpy as np
 import torch
 
-__all__ = ["describe_threads", "resolve_device", "threads_used", "use_threads"]
+__all__ = [
+    "compute_platform",
+    "describe_platform",
+    "describe_threads",
+    "resolve_device",
+    "threads_used",
+    "use_threads",
+]
 
 
 def resolve_device(name: str) -> torch.device:
@@ -54,3 +65,49 @@ def describe_threads() -> str:
     omp = t["omp_num_threads"] or "unset"
     return (f"threads: torch {t['torch_threads']} (inter-op {t['torch_interop_threads']}), "
             f"OMP_NUM_THREADS {omp}, {t['cores']} cores")  # fmt: skip
+
+
+def compute_platform(device: torch.device | str = "cpu") -> dict[str, str | int]:
+    """What a run's floating point depends on: Python, numpy and torch versions, the CPU kernels
+    torch dispatches to (``AVX2``, ``AVX512``, ...), the processor, the intra-op threads, and
+    the GPU when ``device`` is one.
+
+    A run repeats bit for bit where all of these are the same. Where one differs, the first
+    updates already differ in their last bits, and Q-learning grows that into different greedy
+    actions within some ten thousand updates (``docs/runs.md``, "Reproducing a run").
+    """
+    device = torch.device(device)
+    entry: dict[str, str | int] = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "torch": torch.__version__,
+        "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "processor": _processor(),
+        "threads": torch.get_num_threads(),
+    }
+    if device.type == "cuda":
+        entry["gpu"] = torch.cuda.get_device_name(device)
+    return entry
+
+
+def describe_platform(entry: dict) -> str:
+    """One line for a :func:`compute_platform` entry (a run's, with its ``from_step``)."""
+    gpu = f", {entry['gpu']}" if entry.get("gpu") else ""
+    since = f"from step {entry['from_step']:,}: " if "from_step" in entry else ""
+    return (f"{since}"
+            f"torch {entry.get('torch', '?')} ({entry.get('cpu_capability', '?')}, "
+            f"{entry.get('threads', '?')} threads{gpu}) on {entry.get('processor', '?')}, "
+            f"numpy {entry.get('numpy', '?')}, Python {entry.get('python', '?')}")  # fmt: skip
+
+
+def _processor() -> str:
+    """The CPU's model name (``/proc/cpuinfo`` on Linux), else what :mod:`platform` says."""
+    if sys.platform.startswith("linux"):
+        try:
+            with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+                for line in f:
+                    if line.startswith("model name"):
+                        return line.split(":", 1)[1].strip()
+        except OSError:
+            pass
+    return platform.processor() or platform.machine() or "unknown"

@@ -6,6 +6,7 @@ Not a test module (no ``test_`` prefix): the crash, hostile-file and new-user te
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import signal
 import subprocess
@@ -24,6 +25,14 @@ from kartrl.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = ("episodes", "updates")
+
+
+def load_benchmark(name: str):
+    """The script ``benchmarks/<name>.py`` as a module (the benchmarks are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def tiny_config(total: int, every: int, *extra: str):

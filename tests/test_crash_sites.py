@@ -2,28 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 
 import numpy as np
-from run_files import ROOT, tiny_config
+from run_files import ROOT, load_benchmark, tiny_config
 
 from kartrl.envs.factory import make_env_factory
 from kartrl.evaluate.protocol import race
 from kartrl.runs import RunStore
 from kartrl.train import train
 
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-crash_sites = _load("crash_sites")
-explore_cost = _load("explore_cost")
+crash_sites = load_benchmark("crash_sites")
+explore_cost = load_benchmark("explore_cost")
 
 
 def test_ends_count_only_unfinished_races_from_the_step_on_by_landmark_of_the_lap():

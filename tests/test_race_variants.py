@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import torch
-from run_files import ROOT, tiny_config
+from run_files import load_benchmark, tiny_config
 
 from kartrl.config import preset
 from kartrl.envs.factory import make_env_factory
@@ -15,10 +13,7 @@ from kartrl.model import DRQN
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.train import train
 
-SCRIPT = ROOT / "benchmarks" / "race_variants.py"
-_spec = importlib.util.spec_from_file_location("race_variants", SCRIPT)
-race_variants = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(race_variants)
+race_variants = load_benchmark("race_variants")
 
 
 def test_window_driver_sees_only_its_last_frames_from_the_zero_state():

@@ -3,12 +3,11 @@ benchmarks/recipe_report.py's column for it."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
 import torch
-from run_files import ROOT, tiny_config
+from run_files import load_benchmark, tiny_config
 from typer.testing import CliRunner
 
 from kartrl.cli import app
@@ -95,11 +94,7 @@ def test_runs_export_average_refuses_in_one_line_and_writes_nothing(
 
 
 def test_recipe_report_races_the_tail_average(three_checkpoints):
-    spec = importlib.util.spec_from_file_location(
-        "recipe_report", ROOT / "benchmarks" / "recipe_report.py"
-    )
-    recipe_report = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(recipe_report)
+    recipe_report = load_benchmark("recipe_report")
     row = recipe_report.report(three_checkpoints, races=1, scan=False, average=3)
     tail = row["tail_average"]
     assert tail["averaged_from"] == ["step_00000100.h5", "step_00000200.h5", "step_00000300.h5"]

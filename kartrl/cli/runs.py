@@ -79,7 +79,7 @@ def runs_show(
         if key == "config":
             continue
         if isinstance(value, list):
-            value = ", ".join(value) if value else "—"
+            value = ("\n" if key == "platforms" else ", ").join(value) if value else "—"
         table.add_row(key.replace("_", " "), "—" if value is None else str(value))
     console.print(table)
     console.print_json(json.dumps(info["config"]))

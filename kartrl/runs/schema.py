@@ -3,8 +3,10 @@
 Run folder layout::
 
     <run>/run.h5                    attrs: kind, schema_version, kartrl_version, config (JSON),
-                                    created; groups episodes/, updates/ (and evaluations/ once
-                                    ``kartrl eval`` ran) of 1-D resizable datasets
+                                    created, platforms (JSON: where it computed, from which
+                                    step; absent in older runs); groups episodes/, updates/
+                                    (and evaluations/ once ``kartrl eval`` ran) of 1-D
+                                    resizable datasets
     <run>/checkpoints/step_XXXXXXXX.h5
     <run>/checkpoints/latest        text: the file name of the newest complete checkpoint
     <run>/snapshots/replay_XXXXXXXX.h5   the replay buffer at that step (see snapshot.py)

@@ -142,6 +142,31 @@ class RunStore(Progress):
         self._rewrite(write)
         self._config = config
 
+    def platforms(self) -> list[dict[str, Any]]:
+        """Where the run computed: one entry per change of platform, each a
+        :func:`kartrl.machine.compute_platform` dict with the env step it took over at
+        (``from_step``); empty for runs made before kartrl recorded it."""
+        with open_kartrl_file(self.path, RUN_KIND, (1, SCHEMA_VERSION), "run") as f:
+            return json.loads(f.attrs.get("platforms", "[]"))
+
+    def record_platform(self, entry: dict[str, Any], step: int) -> bool:
+        """Note that the run computes on ``entry`` from env step ``step`` on. Returns whether
+        that is a change (a resume on another machine, torch build or thread count): entries
+        after ``step`` are dropped, as the rows are, and an unchanged platform is not
+        written again."""
+        known = [p for p in self.platforms() if p.get("from_step", 0) <= step]
+        if known and {k: v for k, v in known[-1].items() if k != "from_step"} == entry:
+            return False
+        changed = bool(known)
+        self.flush()
+        platforms = json.dumps([*known, {"from_step": int(step), **entry}])
+
+        def write(f: h5py.File) -> None:
+            f.attrs["platforms"] = platforms
+
+        self._rewrite(write)
+        return changed
+
     @property
     def config(self) -> Config:
         """The config the run was created with (or last updated to)."""

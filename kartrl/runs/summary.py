@@ -21,6 +21,7 @@ from kartrl.baselines.supervised.files import MODEL_KIND as SUPERVISED_MODEL_KIN
 from kartrl.baselines.supervised.files import RUN_KIND as SUPERVISED_RUN_KIND
 from kartrl.baselines.supervised.files import SCHEMA_VERSION as SUPERVISED_SCHEMA
 from kartrl.envs.registry import env_label
+from kartrl.machine import describe_platform
 from kartrl.runs.checkpoint import average_checkpoints, load_checkpoint, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.h5safe import file_kind, members, open_kartrl_file, read_array
@@ -120,6 +121,7 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "best_checkpoint": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
         **_throughput(store.read_table("throughput"), cfg),
+        "platforms": [describe_platform(p) for p in store.platforms()],
         "config": cfg.to_dict(),
     }
 

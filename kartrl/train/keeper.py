@@ -17,6 +17,7 @@ import torch
 
 from kartrl.config import Config
 from kartrl.envs.factory import EnvFactory
+from kartrl.machine import compute_platform
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
 from kartrl.runs.store import ResumePoint
@@ -101,6 +102,12 @@ class RunKeeper:
             self.best = best_row(self.run.read_table("evaluations"), r.eval_episodes,
                                  r.eval_seed, point.step)  # fmt: skip
             self.run.set_best(self.run.checkpoint_path(self.best["step"]) if self.best else None)
+        if self.run is not None:
+            step = point.step if point is not None else 0
+            if self.run.record_platform(compute_platform(learner.device), step):
+                notes.append("this platform differs from the one before step "
+                             f"{step:,} (kartrl runs show): the run goes on, but will not "
+                             "repeat an uninterrupted one bit for bit")  # fmt: skip
         if (point is None or point.checkpoint is None) and r.init_from:
             warm = load_warm_start(self.cfg, self.n_actions)
             learner.start_from(warm.learner_state["online"],
