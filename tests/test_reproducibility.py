@@ -76,6 +76,14 @@ def test_a_resume_on_another_platform_is_recorded_and_said(tmp_path, monkeypatch
     assert platforms[1]["torch"] == "9.9.9" and platforms[0]["torch"] != "9.9.9"
     assert "from step 400: torch 9.9.9 (DEFAULT" in cli("runs", "show", str(run))
 
+    # back on this platform from a point before the change (a damaged newest checkpoint):
+    # the later entry goes, as the rows after the resume point do
+    store = RunStore.open(run)
+    assert store.record_platform(compute_platform("cpu"), 200) is False
+    assert [p["from_step"] for p in RunStore.open(run).platforms()] == [0]
+    assert store.record_platform(other, 500) is True
+    assert [p["from_step"] for p in RunStore.open(run).platforms()] == [0, 500]
+
 
 def test_the_script_finds_the_first_update_and_race_where_two_runs_part(twins, tmp_path):
     a = twins[0]

@@ -154,18 +154,19 @@ class RunStore(Progress):
         that is a change (a resume on another machine, torch build or thread count): entries
         after ``step`` are dropped, as the rows are, and an unchanged platform is not
         written again."""
-        known = [p for p in self.platforms() if p.get("from_step", 0) <= step]
-        if known and {k: v for k, v in known[-1].items() if k != "from_step"} == entry:
+        recorded = self.platforms()
+        known = [p for p in recorded if p.get("from_step", 0) <= step]
+        same = bool(known) and {k: v for k, v in known[-1].items() if k != "from_step"} == entry
+        if same and len(known) == len(recorded):
             return False
-        changed = bool(known)
         self.flush()
-        platforms = json.dumps([*known, {"from_step": int(step), **entry}])
+        platforms = json.dumps(known if same else [*known, {"from_step": int(step), **entry}])
 
         def write(f: h5py.File) -> None:
             f.attrs["platforms"] = platforms
 
         self._rewrite(write)
-        return changed
+        return bool(known) and not same
 
     @property
     def config(self) -> Config:
