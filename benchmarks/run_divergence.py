@@ -23,8 +23,7 @@ import numpy as np
 
 from kartrl.machine import describe_platform
 from kartrl.runs import RunError, RunStore
-from kartrl.runs.h5safe import open_kartrl_file
-from kartrl.runs.schema import RUN_KIND, SCHEMA_VERSION
+from kartrl.runs.platforms import read_platforms
 from kartrl.runs.tensorboard_export import read_run_tables
 
 UPDATE_COLUMNS = ("loss", "mean_q", "td_error", "grad_norm")
@@ -35,9 +34,7 @@ def read_run(path: str) -> tuple[dict, list[dict], dict[str, dict[str, np.ndarra
     """``(config dict, platforms, tables)`` of a run folder or a ``run.h5`` file."""
     config, tables = read_run_tables(path)
     run_file = Path(path) / RunStore.FILE if Path(path).is_dir() else Path(path)
-    with open_kartrl_file(run_file, RUN_KIND, (1, SCHEMA_VERSION), "run") as f:
-        platforms = json.loads(f.attrs.get("platforms", "[]"))
-    return config.to_dict(), platforms, tables
+    return config.to_dict(), read_platforms(run_file), tables
 
 
 def config_differences(a: dict, b: dict, prefix: str = "") -> list[str]:

@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 from kartrl.cli import app
 from kartrl.machine import compute_platform
 from kartrl.runs import RunStore
+from kartrl.runs.platforms import read_platforms, record_platform
 
 runner = CliRunner()
 TINY = ["train", "--preset", "tiny", "--checkpoint-every", "200", "--seed", "5"]
@@ -51,7 +52,7 @@ def test_a_rerun_of_a_seed_repeats_bit_for_bit_and_the_script_says_so(twins):
 
 
 def test_every_run_records_its_platform_from_step_0(twins):
-    platforms = RunStore.open(twins[0]).platforms()
+    platforms = read_platforms(twins[0] / "run.h5")
     here = compute_platform("cpu")
     assert platforms == [{"from_step": 0, **here}]
     assert here["torch"] and here["cpu_capability"] and here["threads"] >= 1
@@ -65,13 +66,13 @@ def test_a_resume_on_another_platform_is_recorded_and_said(tmp_path, monkeypatch
     # the same platform: nothing added, no note
     out = cli("train", "--resume", str(run), "--steps", "400")
     assert "differs" not in out
-    assert len(RunStore.open(run).platforms()) == 1
+    assert len(read_platforms(run / "run.h5")) == 1
 
     other = dict(compute_platform("cpu"), torch="9.9.9", cpu_capability="DEFAULT")
     monkeypatch.setattr("kartrl.train.keeper.compute_platform", lambda device: other)
     out = cli("train", "--resume", str(run), "--steps", "600")
     assert "this platform differs from the one before step 400" in " ".join(out.split())
-    platforms = RunStore.open(run).platforms()
+    platforms = read_platforms(run / "run.h5")
     assert [p["from_step"] for p in platforms] == [0, 400]
     assert platforms[1]["torch"] == "9.9.9" and platforms[0]["torch"] != "9.9.9"
     assert "from step 400: torch 9.9.9 (DEFAULT" in cli("runs", "show", str(run))
@@ -79,10 +80,10 @@ def test_a_resume_on_another_platform_is_recorded_and_said(tmp_path, monkeypatch
     # back on this platform from a point before the change (a damaged newest checkpoint):
     # the later entry goes, as the rows after the resume point do
     store = RunStore.open(run)
-    assert store.record_platform(compute_platform("cpu"), 200) is False
-    assert [p["from_step"] for p in RunStore.open(run).platforms()] == [0]
-    assert store.record_platform(other, 500) is True
-    assert [p["from_step"] for p in RunStore.open(run).platforms()] == [0, 500]
+    assert record_platform(store, compute_platform("cpu"), 200) is False
+    assert [p["from_step"] for p in read_platforms(run / "run.h5")] == [0]
+    assert record_platform(store, other, 500) is True
+    assert [p["from_step"] for p in read_platforms(run / "run.h5")] == [0, 500]
 
 
 def test_the_script_finds_the_first_update_and_race_where_two_runs_part(twins, tmp_path):

@@ -134,39 +134,17 @@ class RunStore(Progress):
 
     def update_config(self, config: Config) -> None:
         """Record a changed config (a resumed run given more steps, another device)."""
-        self.flush()
-
-        def write(f: h5py.File) -> None:
-            f.attrs["config"] = json.dumps(config.to_dict())
-
-        self._rewrite(write)
+        self.set_attrs(config=json.dumps(config.to_dict()))
         self._config = config
 
-    def platforms(self) -> list[dict[str, Any]]:
-        """Where the run computed: one entry per change of platform, each a
-        :func:`kartrl.machine.compute_platform` dict with the env step it took over at
-        (``from_step``); empty for runs made before kartrl recorded it."""
-        with open_kartrl_file(self.path, RUN_KIND, (1, SCHEMA_VERSION), "run") as f:
-            return json.loads(f.attrs.get("platforms", "[]"))
-
-    def record_platform(self, entry: dict[str, Any], step: int) -> bool:
-        """Note that the run computes on ``entry`` from env step ``step`` on. Returns whether
-        that is a change (a resume on another machine, torch build or thread count): entries
-        after ``step`` are dropped, as the rows are, and an unchanged platform is not
-        written again."""
-        recorded = self.platforms()
-        known = [p for p in recorded if p.get("from_step", 0) <= step]
-        same = bool(known) and {k: v for k, v in known[-1].items() if k != "from_step"} == entry
-        if same and len(known) == len(recorded):
-            return False
+    def set_attrs(self, **attrs: str) -> None:
+        """Write attributes of ``run.h5`` (the buffered rows are flushed first)."""
         self.flush()
-        platforms = json.dumps(known if same else [*known, {"from_step": int(step), **entry}])
 
         def write(f: h5py.File) -> None:
-            f.attrs["platforms"] = platforms
+            f.attrs.update(attrs)
 
         self._rewrite(write)
-        return bool(known) and not same
 
     @property
     def config(self) -> Config:

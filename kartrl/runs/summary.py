@@ -25,6 +25,7 @@ from kartrl.machine import describe_platform
 from kartrl.runs.checkpoint import average_checkpoints, load_checkpoint, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.h5safe import file_kind, members, open_kartrl_file, read_array
+from kartrl.runs.platforms import read_platforms
 from kartrl.runs.store import RunStore
 
 
@@ -121,7 +122,7 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "best_checkpoint": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
         **_throughput(store.read_table("throughput"), cfg),
-        "platforms": [describe_platform(p) for p in store.platforms()],
+        "platforms": [describe_platform(p) for p in read_platforms(store.path)],
         "config": cfg.to_dict(),
     }
 

@@ -20,6 +20,7 @@ from kartrl.envs.factory import EnvFactory
 from kartrl.machine import compute_platform
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
+from kartrl.runs.platforms import record_platform
 from kartrl.runs.store import ResumePoint
 from kartrl.train.learner import Learner
 from kartrl.train.validation import best_row, greedy_evaluation, rank
@@ -104,7 +105,7 @@ class RunKeeper:
             self.run.set_best(self.run.checkpoint_path(self.best["step"]) if self.best else None)
         if self.run is not None:
             step = point.step if point is not None else 0
-            if self.run.record_platform(compute_platform(learner.device), step):
+            if record_platform(self.run, compute_platform(learner.device), step):
                 notes.append("this platform differs from the one before step "
                              f"{step:,} (kartrl runs show): the run goes on, but will not "
                              "repeat an uninterrupted one bit for bit")  # fmt: skip
