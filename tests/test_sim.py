@@ -163,6 +163,56 @@ def test_cliff_walls_stop_the_kart():
     assert abs(info["pose"][3]) < 5.0
 
 
+def _into_the_cliff(env: KartEnv) -> tuple[int, int, dict]:
+    """Hard left into mountain's cliff until the race ends: (steps, first wall step, info)."""
+    env.reset(seed=0)
+    first_hit, steps = None, 0
+    while True:
+        steps += 1
+        *_, terminated, truncated, info = env.step(np.array([-80, 0, 1, 0, 0], np.float32))
+        if info["wall_hit"] and first_hit is None:
+            first_hit = steps
+        if terminated or truncated:
+            return steps, first_hit, info
+
+
+def test_the_wall_rule_ends_a_race_held_against_a_wall():
+    steps, first_hit, info = _into_the_cliff(KartEnv("mountain", obs_size=(32, 32)))
+    assert info["stalled"] and info["landmark"] == 0 and steps == 300  # 10 s: the env's own rule
+    env = KartEnv("mountain", obs_size=(32, 32), wall_seconds=0.5)
+    wall_steps, wall_first, info = _into_the_cliff(env)
+    assert info["dnf"] and info["stalled"] and not info["finished"]
+    assert wall_first == first_hit  # the same drive until then
+    assert 15 <= wall_steps - wall_first + 1 < 60  # 0.5 s = 15 frames against the wall, and soon
+    state = env.get_state()
+    assert state["race"]["_wall_since_landmark"] >= 15
+    del state["race"]["_wall_since_landmark"]  # a state saved before the rule existed
+    env.set_state(state)
+    assert env._wall_since_landmark == 0
+    with pytest.raises(ValueError, match="wall_seconds"):
+        KartEnv("farm", obs_size=(32, 32), wall_seconds=-1)
+
+
+def test_the_wall_rule_leaves_a_clean_drive_alone():
+    from kartrl.visualize.frames import ExpertOnActions
+
+    ends = []
+    for wall_seconds in (0.0, 0.5):
+        env = make_env("mountain", obs_size=(32, 32), frame_skip=4, action_set="paper",
+                       wall_seconds=wall_seconds)  # fmt: skip
+        driver = ExpertOnActions(action_set("paper")[1])
+        obs, info = env.reset(seed=3)
+        driver.reset(env)
+        steps = 0
+        while True:
+            obs, _, terminated, truncated, info = env.step(driver.act(obs, info))
+            steps += 1
+            if terminated or truncated:
+                break
+        ends.append((steps, info["finished"]))
+    assert ends[0] == ends[1] and ends[0][1]  # the rounded expert never touches a wall
+
+
 @pytest.mark.parametrize("track", TRACK_NAMES)
 def test_driving_straight_with_gas_only_is_a_dnf(track):
     env = KartEnv(track, obs_size=(32, 32), grayscale=True)

@@ -143,24 +143,27 @@ def test_trains_on_the_built_in_simulator():
 def test_a_training_stall_cut_off_reaches_the_training_env_only(tmp_path):
     pytest.importorskip("kartrl.envs.sim.kart_env")
     sets = ["run.total_steps=150", "run.checkpoint_every=150", "run.eval_episodes=1",
-            "env.stall_seconds=0.5", "env.max_episode_steps=400"]  # fmt: skip
+            "env.stall_seconds=0.5", "env.wall_seconds=0.2",
+            "env.max_episode_steps=400"]  # fmt: skip
     cfg = build_config("tiny", sets)
     base = make_env_factory(cfg)
     made = []
 
     def factory(**extra):
         env = base(**extra)
-        made.append((extra, env.unwrapped.stall_frames))
+        made.append((extra, env.unwrapped.stall_frames, env.unwrapped.wall_frames))
         return env
 
     result = train(cfg, factory, run=RunStore.create(tmp_path / "run", cfg))
     # training env: 0.5 s = 15 frames = 4 agent steps without a landmark ends an episode;
-    # the evaluation env keeps the simulator's 10 s
-    assert made == [({"stall_seconds": 0.5}, 15), ({}, 300)]
+    # the evaluation env keeps the simulator's 10 s and no wall rule
+    assert made == [({"stall_seconds": 0.5, "wall_seconds": 0.2}, 15, 6), ({}, 300, 0)]
     lengths = RunStore.open(tmp_path / "run").read_table("episodes")["length"]
     assert result.episodes >= 10 and lengths.max() < 150
     with pytest.raises(ValueError, match="built-in simulator"):
         build_config("tiny", ["env.stall_seconds=3", "env.kind=carracing"])
+    with pytest.raises(ValueError, match="env.wall_seconds .*built-in simulator"):
+        build_config("tiny", ["env.wall_seconds=1", "env.kind=carracing"])
 
 
 def test_checkpoints_are_raced_greedily_and_the_best_is_named(tmp_path):

@@ -38,6 +38,7 @@ RULES: tuple[Rule, ...] = (
     Rule("env.max_episode_steps", lambda x: x is None or x >= 1, "need None or at least 1"),
     Rule("env.reward_clip", _non_negative, "need >= 0 (0: no clipping)"),
     Rule("env.stall_seconds", _non_negative, "need >= 0 (0: the env's own rule)"),
+    Rule("env.wall_seconds", _non_negative, "need >= 0 (0: off)"),
     Rule("model.channels", lambda c: len(c) == 4 and min(c) >= 1, "need 4 positive widths"),
     Rule("model.lstm_hidden", _positive, "need at least 1"),
     Rule("model.frame_stack", lambda x: 1 <= x <= 8, "need 1 to 8 frames"),

@@ -84,6 +84,11 @@ class EnvConfig:
             this many game seconds without a new landmark (``0``: the env's own rule, 10 s). A
             shorter cut-off ends a crash against a wall within a few agent steps, so its cost
             is not discounted away. Evaluations and races always use the env's own rule.
+        wall_seconds: (envs with a stall rule) also cut a training episode off as stalled once
+            the kart has been against a wall for this many game seconds since its last new
+            landmark (``0``: off). On the simulator a kart that hits a wall head-on seldom gets
+            off it again, so the crash then ends the episode at once instead of after 10 s
+            held against the wall. Evaluations and races never use it.
     """
 
     kind: str = "kart"
@@ -99,6 +104,12 @@ class EnvConfig:
     finish_is_terminal: bool = True
     reward_clip: float = 0.0
     stall_seconds: float = 0.0
+    wall_seconds: float = 0.0
+
+    def training_env_kwargs(self) -> dict[str, float]:
+        """The arguments only the training envs get (evaluations and races get none)."""
+        rules = {"stall_seconds": self.stall_seconds, "wall_seconds": self.wall_seconds}
+        return {name: value for name, value in rules.items() if value > 0}
 
 
 @dataclass
@@ -361,11 +372,12 @@ class Config(SectionedConfig):
                 f"replay.capacity={r.capacity} must be at least 2 * seq_len per env stream "
                 f"({streams} streams)"
             )
-        if self.env.stall_seconds > 0 and not env_kind(self.env.kind).stall_rule:
-            raise ValueError(
-                f"env.stall_seconds is for envs with a stall rule (the built-in simulator), "
-                f"not {self.env.kind!r}"
-            )
+        for name in self.env.training_env_kwargs():
+            if not env_kind(self.env.kind).stall_rule:
+                raise ValueError(
+                    f"env.{name} is for envs with a stall rule (the built-in simulator), "
+                    f"not {self.env.kind!r}"
+                )
 
     @property
     def obs_shape(self) -> tuple[int, int]:

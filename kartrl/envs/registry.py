@@ -46,7 +46,8 @@ class EnvKind:
         tracks: ``--track`` picks a course (else a track other than the default is an error).
         action_sets: the controller action sets (``env.action_set``) apply.
         start_jitter: the builder takes ``start_jitter`` (the race protocol's varied starts).
-        stall_rule: the builder takes ``stall_seconds`` (``env.stall_seconds``).
+        stall_rule: the builder takes ``stall_seconds`` and ``wall_seconds`` (the training-only
+            ``env.stall_seconds``, ``env.wall_seconds``).
         draws_at_size: the env draws at the network's size itself (no resize wrapper).
         takes_id: the kind is followed by ``:<id>``.
         seedable: ``reset(seed=...)`` is honoured (an emulator cannot be seeded).

@@ -80,8 +80,7 @@ class ActorWorker:
         torch.manual_seed(seed)
         e, n = cfg.env, cfg.run.num_envs
         factory = make_env_factory(cfg)
-        stall = {"stall_seconds": e.stall_seconds} if e.stall_seconds else {}
-        envs = make_vector_env(lambda: factory(**stall), n)
+        envs = make_vector_env(lambda: factory(**e.training_env_kwargs()), n)
         n_actions = discrete_actions(envs.single_action_space)
         self.model = build_model(cfg.obs_shape, n_actions, cfg.model).eval()
         stored = cfg.replay.initial_state == "stored"

@@ -57,8 +57,10 @@ def train(
         cfg: full configuration.
         env_factory: callable returning a Gymnasium env with ``(H, W)`` uint8 observations
             matching ``cfg.env`` and a ``Discrete`` action space. It is called without
-            arguments, except for the training envs with ``env.stall_seconds > 0``
-            (``env_factory(stall_seconds=...)``); the evaluation env always gets none.
+            arguments, except for the training envs with ``env.stall_seconds`` or
+            ``env.wall_seconds`` set (``env_factory(stall_seconds=...)``,
+            :meth:`~kartrl.config.EnvConfig.training_env_kwargs`); the evaluation env always
+            gets none.
         progress: receives episode rows, update rows, evaluations, status and messages.
         run: run folder to write tables and checkpoints to (``None``: nothing is written).
         stop: stop flag (``threading.Event`` or callable); checked after every step.
@@ -82,7 +84,7 @@ def train(
 
     # --- build: envs, then the learner, replay and the rest (session), then the actor ------
     def training_env() -> gym.Env:
-        return env_factory(stall_seconds=e.stall_seconds) if e.stall_seconds else env_factory()
+        return env_factory(**e.training_env_kwargs())
 
     envs = make_vector_env(training_env, n)
     session = Session(cfg, env_factory, discrete_actions(envs.single_action_space), n,

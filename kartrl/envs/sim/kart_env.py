@@ -79,6 +79,9 @@ class KartEnv(gym.Env):
     * Truncated as a DNF (``info["dnf"]``) when no new landmark is reached for
       ``stall_seconds`` of game time (Stanford NeuralKart's rule: 300 frames) or when the race
       clock reaches ``time_limit`` seconds.
+    * With ``wall_seconds > 0``, also truncated as a stuck DNF when the kart has been against a
+      wall for ``wall_seconds`` of game time since its last new landmark: a kart that hits a
+      wall head-on seldom gets off it, and this ends its race then, not 10 s later.
 
     ``info`` holds ``lap`` (the lap being driven), ``laps``, ``laps_completed``, ``landmark``
     (landmarks reached), ``landmarks_total``, ``progress`` (0–1 over the race), ``race_time``
@@ -94,7 +97,7 @@ class KartEnv(gym.Env):
       rewards summed); default 1. Skipped frames are not drawn.
     * ``laps`` (3), ``landmarks_per_lap`` (the track's, 40), ``landmark_reward`` (1.0),
       ``finish_reward`` (100.0), ``step_cost`` (0.005), ``progress_reward`` (0.0, per metre),
-      ``stall_seconds`` (10.0),
+      ``stall_seconds`` (10.0), ``wall_seconds`` (0.0: off),
       ``time_limit`` (300.0 s), ``start_jitter`` (False), ``hud`` (True).
     * ``render_mode``: ``"rgb_array"`` makes ``render()`` return RGB at ``render_size``
       (default ``(480, 640)``) whatever the observation is.
@@ -120,6 +123,7 @@ class KartEnv(gym.Env):
         step_cost: float = 0.005,
         progress_reward: float = 0.0,
         stall_seconds: float = 10.0,
+        wall_seconds: float = 0.0,
         time_limit: float = 300.0,
         start_jitter: bool = False,
         hud: bool = True,
@@ -143,6 +147,9 @@ class KartEnv(gym.Env):
         self.step_cost = float(step_cost)
         self.progress_reward = float(progress_reward)
         self.stall_frames = int(round(stall_seconds / DT))
+        if wall_seconds < 0:
+            raise ValueError(f"wall_seconds must be >= 0 (0: off), got {wall_seconds}")
+        self.wall_frames = int(round(wall_seconds / DT)) if wall_seconds > 0 else 0
         self.time_limit_frames = int(round(time_limit / DT))
         self.start_jitter = bool(start_jitter)
         self.hud = bool(hud)
@@ -169,6 +176,7 @@ class KartEnv(gym.Env):
         self._landmark = 0
         self._frames = 0
         self._since_landmark = 0
+        self._wall_since_landmark = 0  # frames against a wall since the last new landmark
         self._finished = False
         self._dnf = False
         self._surface = 0
@@ -209,6 +217,7 @@ class KartEnv(gym.Env):
             reward += self.progress_reward * (self._distance - before)
             self._frames += 1
             self._since_landmark += 1
+            self._wall_since_landmark += self.kart.wall_hit
             reward -= self.step_cost
             while (
                 self._landmark < self.landmarks_total
@@ -216,12 +225,12 @@ class KartEnv(gym.Env):
             ):
                 reward += float(self._landmark_pay[self._landmark])
                 self._landmark += 1
-                self._since_landmark = 0
+                self._since_landmark = self._wall_since_landmark = 0
             if self._landmark == self.landmarks_total:
                 self._finished = terminated = True
                 reward += self.finish_reward
                 break
-            if self._since_landmark >= self.stall_frames or self._frames >= self.time_limit_frames:
+            if self._stuck() or self._frames >= self.time_limit_frames:
                 self._dnf = truncated = True
                 break
         return self._observe(), reward, terminated, truncated, self._info()
@@ -236,7 +245,7 @@ class KartEnv(gym.Env):
 
     # --- saving and restoring a race in progress (for exact resume) -------------------------
     _RACE_FIELDS = ("_index", "_distance", "_landmark", "_frames", "_since_landmark",
-                    "_finished", "_dnf", "_surface")  # fmt: skip
+                    "_finished", "_dnf", "_surface", "_wall_since_landmark")  # fmt: skip
 
     def get_state(self) -> dict:
         """The race in progress as plain JSON-able values (kart, progress, random state)."""
@@ -253,11 +262,18 @@ class KartEnv(gym.Env):
         self.kart = KartState(float(x), float(y), float(heading), float(speed), float(steer),
                               bool(wall_hit))  # fmt: skip
         for name in self._RACE_FIELDS:
-            value = state["race"][name]
+            value = state["race"].get(name, 0)  # a field newer than the state counts from 0
             setattr(self, name, type(getattr(self, name))(value))
         self.np_random.bit_generator.state = state["np_random"]
 
     # --- internals -----------------------------------------------------------------------
+    def _stuck(self) -> bool:
+        """The stall rule: no new landmark for ``stall_seconds``, or (``wall_seconds > 0``)
+        that long against a wall since the last one."""
+        if self._since_landmark >= self.stall_frames:
+            return True
+        return self.wall_frames > 0 and self._wall_since_landmark >= self.wall_frames
+
     def _advance_progress(self) -> None:
         """Follow the kart along the centre line; progress never outruns the kart's travel."""
         track = self.track
@@ -294,7 +310,7 @@ class KartEnv(gym.Env):
             "race_time": self._frames * DT,
             "finished": self._finished,
             "dnf": self._dnf,
-            "stalled": self._dnf and self._since_landmark >= self.stall_frames,
+            "stalled": self._dnf and self._stuck(),
             "off_road": self._surface == SURFACE_OFFROAD,
             "wall_hit": k.wall_hit,
             "pose": np.array([k.x, k.y, k.heading, k.speed]),
