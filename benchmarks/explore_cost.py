@@ -11,13 +11,17 @@ one whose training races seldom reach their later laps, whatever the network has
     python benchmarks/explore_cost.py --tracks mountain --eps 0.1,0.05 --races 50
     python benchmarks/explore_cost.py --tracks mountain --actions fine   # 9 steering positions
 
-It prints, per track and ε: races finished from seeds 0 to N-1, their mean race time and the
-mean landmarks reached.
+It prints, per track and ε: races finished from seeds 0 to N-1, their mean race time, the
+mean landmarks reached, how many finished races touched a wall at all, and how many DNFs ended
+with the kart against a wall (at least half of the decisions since its last new landmark): a
+crash that the stall rule ends only 10 s later (``env.wall_seconds`` ends it sooner in
+training).
 """
 
 from __future__ import annotations
 
 import argparse
+from collections import defaultdict
 
 import numpy as np
 
@@ -66,19 +70,44 @@ def main() -> None:
 
     for track in args.tracks.split(","):
         for eps in (float(e) for e in args.eps.split(",")):
+            walls = WallContact()
             summary = race(
                 ExploringExpert(eps, actions=args.actions, frame_skip=args.frame_skip),
                 track,
                 episodes=args.races,
                 seed=0,
+                on_step=walls.step,
             )
             landmarks = np.mean([r.landmarks for r in summary.races])
             done = args.races - summary.dnf
             time = f"{summary.mean_time:7.2f} s" if summary.mean_time is not None else "      -"
+            touched = sum(walls.touched[i] for i, r in enumerate(summary.races) if r.finished)
+            held = sum(walls.held_at_end(i) for i, r in enumerate(summary.races) if not r.finished)
             print(
                 f"{track:9s} ε {eps:<5g} finished {done:3d}/{args.races}  {time}"
-                f"  landmarks {landmarks:6.1f}"
+                f"  landmarks {landmarks:6.1f}  finished touching a wall {touched:3d}"
+                f"  DNFs held against a wall {held:3d}/{summary.dnf}"
             )
+
+
+class WallContact:
+    """Counts, race by race, the decisions spent against a wall (``info["wall_hit"]``)."""
+
+    def __init__(self):
+        self.touched: dict[int, bool] = defaultdict(bool)
+        self._since: dict[int, list[bool]] = defaultdict(list)  # since the last new landmark
+        self._landmark: dict[int, int] = defaultdict(int)
+
+    def step(self, i: int, info: dict) -> None:
+        if info["landmark"] != self._landmark[i]:
+            self._landmark[i] = info["landmark"]
+            self._since[i] = []
+        self._since[i].append(bool(info["wall_hit"]))
+        self.touched[i] |= bool(info["wall_hit"])
+
+    def held_at_end(self, i: int) -> bool:
+        since = self._since[i]
+        return bool(since) and 2 * sum(since) >= len(since)
 
 
 if __name__ == "__main__":

@@ -77,3 +77,17 @@ def test_the_exploring_expert_rounds_to_the_fine_actions_when_asked():
     finally:
         env.close()
     assert np.bincount(actions, minlength=11).min() > 60  # uniform over the eleven: 100 each
+
+
+def test_wall_contact_counts_the_decisions_against_a_wall_since_the_last_landmark():
+    walls = explore_cost.WallContact()
+    # race 0: a scrape early on, then a new landmark, then held against the wall
+    for landmark, hit in [(1, True), (1, False), (2, False), (2, True), (2, True), (2, True)]:
+        walls.step(0, {"landmark": landmark, "wall_hit": hit})
+    # race 1: two scrapes among four decisions since landmark 5, then no wall
+    for hit in (True, False, False, True, False):
+        walls.step(1, {"landmark": 5, "wall_hit": hit})
+    assert walls.touched[0] and walls.touched[1] and not walls.touched[2]
+    assert walls.held_at_end(0)  # 3 of the 4 decisions since landmark 2
+    assert not walls.held_at_end(1)  # 2 of 5
+    assert not walls.held_at_end(2)  # never stepped
