@@ -189,6 +189,9 @@ def test_the_wall_rule_ends_a_race_held_against_a_wall():
     del state["race"]["_wall_since_landmark"]  # a state saved before the rule existed
     env.set_state(state)
     assert env._wall_since_landmark == 0
+    del state["race"]["_distance"]  # any other missing field is a broken state
+    with pytest.raises(KeyError):
+        env.set_state(state)
     with pytest.raises(ValueError, match="wall_seconds"):
         KartEnv("farm", obs_size=(32, 32), wall_seconds=-1)
 

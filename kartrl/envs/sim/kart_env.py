@@ -246,6 +246,7 @@ class KartEnv(gym.Env):
     # --- saving and restoring a race in progress (for exact resume) -------------------------
     _RACE_FIELDS = ("_index", "_distance", "_landmark", "_frames", "_since_landmark",
                     "_finished", "_dnf", "_surface", "_wall_since_landmark")  # fmt: skip
+    _NEWER_FIELDS = {"_wall_since_landmark": 0}  # added since states were first saved: defaults
 
     def get_state(self) -> dict:
         """The race in progress as plain JSON-able values (kart, progress, random state)."""
@@ -261,9 +262,9 @@ class KartEnv(gym.Env):
         x, y, heading, speed, steer, wall_hit = state["kart"]
         self.kart = KartState(float(x), float(y), float(heading), float(speed), float(steer),
                               bool(wall_hit))  # fmt: skip
+        race = {**self._NEWER_FIELDS, **state["race"]}  # any other missing field is an error
         for name in self._RACE_FIELDS:
-            value = state["race"].get(name, 0)  # a field newer than the state counts from 0
-            setattr(self, name, type(getattr(self, name))(value))
+            setattr(self, name, type(getattr(self, name))(race[name]))
         self.np_random.bit_generator.state = state["np_random"]
 
     # --- internals -----------------------------------------------------------------------
