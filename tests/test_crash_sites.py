@@ -84,7 +84,7 @@ def test_wall_contact_counts_the_decisions_against_a_wall_since_the_last_landmar
     # race 0: a scrape early on, then a new landmark, then held against the wall
     for landmark, hit in [(1, True), (1, False), (2, False), (2, True), (2, True), (2, True)]:
         walls.step(0, {"landmark": landmark, "wall_hit": hit})
-    # race 1: two scrapes among four decisions since landmark 5, then no wall
+    # race 1: two scrapes in five decisions since landmark 5
     for hit in (True, False, False, True, False):
         walls.step(1, {"landmark": 5, "wall_hit": hit})
     assert walls.touched[0] and walls.touched[1] and not walls.touched[2]

@@ -149,7 +149,7 @@ class KartEnv(gym.Env):
         self.stall_frames = int(round(stall_seconds / DT))
         if wall_seconds < 0:
             raise ValueError(f"wall_seconds must be >= 0 (0: off), got {wall_seconds}")
-        self.wall_frames = int(round(wall_seconds / DT)) if wall_seconds > 0 else 0
+        self.wall_frames = int(round(wall_seconds / DT))  # 0: the rule is off
         self.time_limit_frames = int(round(time_limit / DT))
         self.start_jitter = bool(start_jitter)
         self.hud = bool(hud)
