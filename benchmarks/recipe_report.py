@@ -38,7 +38,7 @@ import numpy as np
 from kartrl.evaluate.agents import DRQNAgent
 from kartrl.evaluate.protocol import race
 from kartrl.machine import threads_used, use_threads
-from kartrl.runs import RunStore, load_checkpoint
+from kartrl.runs import RunError, RunStore, load_checkpoint
 from kartrl.runs.compare import RunMetrics, run_metrics
 from kartrl.runs.summary import tail_average
 
@@ -151,6 +151,11 @@ def main() -> None:
     )
     args = parser.parse_args()
     use_threads(args.threads)
+    for folder in args.runs:  # before any racing: a glob that caught a log file fails at once
+        try:
+            RunStore.open(folder)
+        except RunError as err:
+            raise SystemExit(f"recipe_report.py: {err}") from None
     rows = [report(folder, args.races, args.scan, args.average) for folder in args.runs]
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
             "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
