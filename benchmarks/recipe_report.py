@@ -17,12 +17,16 @@ For each run folder given (e.g. every seed of a recipe on every track):
   scan races every checkpoint.
 * with ``--average K``, the mean of the run's last K checkpoints' weights
   (``kartrl runs export RUN --average K``), raced the same way as the best and the final.
+* with ``--last K``, each of the run's last K checkpoints raced the same way: how many of them
+  hold (finish at least 9 in 10 of their races, the issue's bar for a final) and how many races
+  they finish in all. A final is one draw from checkpoints like these, so the share that holds
+  is what one more seed's final would hold at.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
 
     python benchmarks/recipe_report.py /work/runs/c1-farm-s* --races 10 --json farm.json
-    python benchmarks/recipe_report.py RUNS --races 10 --no-scan --average 4
+    python benchmarks/recipe_report.py RUNS --races 10 --no-scan --average 4 --last 8
 """
 
 from __future__ import annotations
@@ -86,7 +90,24 @@ def race_tail_average(folder: Path, track: str, races: int, last: int) -> dict:
                 "averaged_from": names}  # fmt: skip
 
 
-def report(folder: Path, races: int, scan: bool = True, average: int = 0) -> dict:
+def holds(result: dict, races: int) -> bool:
+    """Whether a raced checkpoint finishes at least 9 in 10 of its races."""
+    return result["finished"] >= math.ceil(0.9 * races)
+
+
+def race_last(store: RunStore, track: str, races: int, last: int, known: dict) -> dict:
+    """Each of the last ``last`` checkpoints raced (``known``: results already raced)."""
+    results = [known.get(p.name) or race_checkpoint(p, track, races)
+               for p in store.checkpoints()[-last:]]  # fmt: skip
+    return {
+        "checkpoints": results,
+        "holding": sum(holds(r, races) for r in results),
+        "finished": sum(r["finished"] for r in results),
+        "races": races * len(results),
+    }
+
+
+def report(folder: Path, races: int, scan: bool = True, average: int = 0, last: int = 0) -> dict:
     store = RunStore.open(folder)
     cfg = store.config
     throughput = store.read_table("throughput")
@@ -118,6 +139,9 @@ def report(folder: Path, races: int, scan: bool = True, average: int = 0) -> dic
     out["tail_average"] = race_tail_average(folder, cfg.env.track, races, average) if average \
         else None  # fmt: skip
     known = {r["checkpoint"]: r for r in (b, f) if r}
+    out["last"] = race_last(store, cfg.env.track, races, last, known) if last else None
+    if out["last"]:
+        known.update((r["checkpoint"], r) for r in out["last"]["checkpoints"])
     full = first_full_checkpoint(store, cfg.env.track, races, known) if scan else None
     if full is not None:
         episodes = store.read_table("episodes")["step"]
@@ -149,6 +173,9 @@ def main() -> None:
     parser.add_argument(
         "--average", type=int, default=0, metavar="K", help="race the mean of the last K too"
     )
+    parser.add_argument(
+        "--last", type=int, default=0, metavar="K", help="race each of the last K checkpoints too"
+    )
     args = parser.parse_args()
     use_threads(args.threads)
     for folder in args.runs:  # before any racing: a glob that caught a log file fails at once
@@ -156,10 +183,12 @@ def main() -> None:
             RunStore.open(folder)
         except RunError as err:
             raise SystemExit(f"recipe_report.py: {err}") from None
-    rows = [report(folder, args.races, args.scan, args.average) for folder in args.runs]
+    rows = [report(folder, args.races, args.scan, args.average, args.last)
+            for folder in args.runs]  # fmt: skip
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
             "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
-            "min") + ((f"mean of last {args.average}",) if args.average else ())  # fmt: skip
+            "min") + ((f"mean of last {args.average}",) if args.average else ()) \
+        + ((f"last {args.last}: holding, races finished",) if args.last else ())  # fmt: skip
     print(" | ".join(head))
     for r in rows:
         b, f, full = r["best"] or {}, r["final"] or {}, r["first_full_checkpoint"] or {}
@@ -174,6 +203,9 @@ def main() -> None:
         if r["tail_average"]:
             a = r["tail_average"]
             cells += (f"{a['finished']}/{args.races} {_cell(a['mean_race_time'])} s",)
+        if r["last"]:
+            t = r["last"]
+            cells += (f"{t['holding']}/{len(t['checkpoints'])}, {t['finished']}/{t['races']}",)
         print(" | ".join(_cell(c) for c in cells))
     print(f"threads: {threads_used()}")
     if args.json:

@@ -110,3 +110,31 @@ def test_a_new_run_starts_from_the_average(three_checkpoints, tmp_path):
                                  str(run), "--init-from", str(mean)])  # fmt: skip
     assert result.exit_code == 0, result.output
     assert RunStore.open(run).config.run.init_from == str(mean)
+
+
+def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, monkeypatch):
+    recipe_report = load_benchmark("recipe_report")
+    raced = []
+    race_checkpoint = recipe_report.race_checkpoint
+
+    def counted(path, *args):
+        raced.append(path.name)
+        return race_checkpoint(path, *args)
+
+    monkeypatch.setattr(recipe_report, "race_checkpoint", counted)
+    row = recipe_report.report(three_checkpoints, races=2, scan=False, last=2)
+    last = row["last"]
+    names = [r["checkpoint"] for r in last["checkpoints"]]
+    assert names == ["step_00000200.h5", "step_00000300.h5"]
+    assert last["checkpoints"][-1] == row["final"]
+    assert sorted(raced) == sorted(set(raced))  # none raced twice (the final is one of them)
+    assert last["races"] == 4
+    assert last["finished"] == sum(r["finished"] for r in last["checkpoints"])
+    assert last["holding"] == sum(r["finished"] == 2 for r in last["checkpoints"])
+    assert recipe_report.report(three_checkpoints, races=1, scan=False)["last"] is None
+
+
+def test_a_checkpoint_holds_at_nine_in_ten():
+    holds = load_benchmark("recipe_report").holds
+    assert holds({"finished": 9}, 10) and not holds({"finished": 8}, 10)
+    assert holds({"finished": 1}, 1) and not holds({"finished": 0}, 1)
