@@ -152,7 +152,9 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
         cfg = build_config("fast", [f"env.track={track}"])
         assert cfg == farm.with_overrides([f"env.track={track}", *sets]), track
     mountain = build_config("fast", ["env.track=mountain"])
-    assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 2_400_000
+    assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 4_000_000
+    assert (mountain.replay.seq_len, mountain.replay.burn_in, mountain.learner.n_step) == (16, 4, 5)
+    assert (farm.replay.seq_len, farm.learner.n_step) == (8, 3)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     # what the user gives wins over the track's settings, whatever the order on the line
@@ -180,7 +182,15 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
-    "drqn-fine-mountain.h5": ["env.track=mountain", "run.seed=2", "env.action_set=fine"],
+    # trained before mountain's track settings took sequences of 16, 5-step returns and 4M
+    "drqn-fine-mountain.h5": [
+        "env.track=mountain",
+        "run.seed=2",
+        "env.action_set=fine",
+        "replay.seq_len=8",
+        "learner.n_step=3",
+        "run.total_steps=2400000",
+    ],
     "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine"],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],
 }

@@ -14,7 +14,8 @@ Four presets exist:
     the same 1x2 map, left and right apart), 8 envs stepped together with a replay ratio of 2,
     the finish learnt as terminal, 800k env steps with the step size held at 2.5e-4 to 400k and
     then falling to 5e-5. On the simulator's raceway and mountain it trains longer, with
-    gamma 0.97 (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    gamma 0.97, and on mountain with sequences of 16 and 5-step returns
+    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -148,10 +149,14 @@ TRACK_SETTINGS = {
         ),
         # Mountain's bends need braking well before them: gamma 0.9 (a horizon of about 1.3 s)
         # found no driver there by 800k in any seed; gamma 0.97 finished training races in
-        # every seed by 1.6M.
+        # every seed by 1.6M. Trained to 4M, with sequences of 16 and 5-step returns the last
+        # eight checkpoints of 3 seeds finished 75 % of their races; with the preset's 8 and 3,
+        # 25 %. The finals still flip: 6, 5 and 5 of 10 (the preset's 0, 9 and 0).
         "mountain": (
             "learner.gamma=0.97",
-            "run.total_steps=2400000",
+            "replay.seq_len=16",
+            "learner.n_step=5",
+            "run.total_steps=4000000",
             "learner.lr_decay_start=1600000",
             "learner.lr_decay_steps=800000",
         ),
