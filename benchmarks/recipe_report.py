@@ -177,6 +177,8 @@ def main() -> None:
         "--last", type=int, default=0, metavar="K", help="race each of the last K checkpoints too"
     )
     args = parser.parse_args()
+    if args.average < 0 or args.last < 0:
+        parser.error("--average and --last take a number of checkpoints, 0 or more")
     use_threads(args.threads)
     for folder in args.runs:  # before any racing: a glob that caught a log file fails at once
         try:
