@@ -69,14 +69,19 @@ def race_checkpoint(path: Path, track: str, races: int) -> dict:
     }
 
 
-def first_full_checkpoint(store: RunStore, track: str, races: int, known: dict) -> dict | None:
-    """The oldest checkpoint that finishes every one of ``races`` races from seeds 0-9.
+def race_once(path: Path, track: str, races: int, known: dict) -> dict:
+    """:func:`race_checkpoint`, once per checkpoint file: ``known`` maps file names to the
+    results raced so far in this report (the best is often the final too)."""
+    if path.name not in known:
+        known[path.name] = race_checkpoint(path, track, races)
+    return known[path.name]
 
-    ``known`` maps checkpoint file names to results already raced (the best and the final), so
-    that no checkpoint is raced twice.
-    """
+
+def first_full_checkpoint(store: RunStore, track: str, races: int, known: dict) -> dict | None:
+    """The oldest checkpoint that finishes every one of ``races`` races from seeds 0-9
+    (``known``: :func:`race_once`'s results)."""
     for path in store.checkpoints():
-        result = known.get(path.name) or race_checkpoint(path, track, races)
+        result = race_once(path, track, races, known)
         if result["finished"] == races:
             return result
     return None
@@ -96,9 +101,8 @@ def holds(result: dict, races: int) -> bool:
 
 
 def race_last(store: RunStore, track: str, races: int, last: int, known: dict) -> dict:
-    """Each of the last ``last`` checkpoints raced (``known``: results already raced)."""
-    results = [known.get(p.name) or race_checkpoint(p, track, races)
-               for p in store.checkpoints()[-last:]]  # fmt: skip
+    """Each of the last ``last`` checkpoints raced (``known``: :func:`race_once`'s results)."""
+    results = [race_once(p, track, races, known) for p in store.checkpoints()[-last:]]
     return {
         "checkpoints": results,
         "holding": sum(holds(r, races) for r in results),
@@ -128,9 +132,10 @@ def report(folder: Path, races: int, scan: bool = True, average: int = 0, last: 
         "first_clean_checkpoint_minutes": _minutes(clean, speed),
         "clean_races": cfg.run.eval_episodes,
     }
+    known: dict = {}  # checkpoint file name -> its races, so that none is raced twice
     best, final = store.best_checkpoint(), store.latest_checkpoint()
-    out["best"] = race_checkpoint(best, cfg.env.track, races) if best else None
-    out["final"] = race_checkpoint(final, cfg.env.track, races) if final else None
+    out["best"] = race_once(best, cfg.env.track, races, known) if best else None
+    out["final"] = race_once(final, cfg.env.track, races, known) if final else None
     b, f = out["best"], out["final"]
     gap = None
     if b and f and b["mean_race_time"] and f["mean_race_time"]:
@@ -138,10 +143,7 @@ def report(folder: Path, races: int, scan: bool = True, average: int = 0, last: 
     out["final_vs_best_time"] = gap
     out["tail_average"] = race_tail_average(folder, cfg.env.track, races, average) if average \
         else None  # fmt: skip
-    known = {r["checkpoint"]: r for r in (b, f) if r}
     out["last"] = race_last(store, cfg.env.track, races, last, known) if last else None
-    if out["last"]:
-        known.update((r["checkpoint"], r) for r in out["last"]["checkpoints"])
     full = first_full_checkpoint(store, cfg.env.track, races, known) if scan else None
     if full is not None:
         episodes = store.read_table("episodes")["step"]
