@@ -21,12 +21,16 @@ For each run folder given (e.g. every seed of a recipe on every track):
   hold (finish at least 9 in 10 of their races, the issue's bar for a final) and how many races
   they finish in all. A final is one draw from checkpoints like these, so the share that holds
   is what one more seed's final would hold at.
+* with ``--steps A-B`` (e.g. ``1.7M-2.4M``, ``400k-800k`` or ``1700000-2400000``), the same for
+  each checkpoint from env step A to env step B, both included: the middle of a run, to compare
+  with the same stretch of another recipe.
 
 It prints a table and, with ``--json FILE``, writes every figure to FILE (the raw figures that
 ``docs/training.md`` quotes).
 
     python benchmarks/recipe_report.py /work/runs/c1-farm-s* --races 10 --json farm.json
     python benchmarks/recipe_report.py RUNS --races 10 --no-scan --average 4 --last 8
+    python benchmarks/recipe_report.py RUNS --races 10 --no-scan --steps 1.7M-2.4M
 """
 
 from __future__ import annotations
@@ -100,9 +104,10 @@ def holds(result: dict, races: int) -> bool:
     return result["finished"] >= math.ceil(0.9 * races)
 
 
-def race_last(store: RunStore, track: str, races: int, last: int, known: dict) -> dict:
-    """Each of the last ``last`` checkpoints raced (``known``: :func:`race_once`'s results)."""
-    results = [race_once(p, track, races, known) for p in store.checkpoints()[-last:]]
+def race_each(paths: list[Path], track: str, races: int, known: dict) -> dict:
+    """Each checkpoint of ``paths`` raced (``known``: :func:`race_once`'s results): how many
+    hold and how many races they finish in all."""
+    results = [race_once(p, track, races, known) for p in paths]
     return {
         "checkpoints": results,
         "holding": sum(holds(r, races) for r in results),
@@ -111,7 +116,59 @@ def race_last(store: RunStore, track: str, races: int, last: int, known: dict) -
     }
 
 
-def report(folder: Path, races: int, scan: bool = True, average: int = 0, last: int = 0) -> dict:
+def race_last(store: RunStore, track: str, races: int, last: int, known: dict) -> dict:
+    """Each of the last ``last`` checkpoints raced (:func:`race_each`)."""
+    return race_each(store.checkpoints()[-last:], track, races, known)
+
+
+_SUFFIX = {"k": 1_000, "m": 1_000_000}
+
+
+def parse_step_range(text: str) -> tuple[int, int]:
+    """``"1.7M-2.4M"``, ``"400k-800k"`` or ``"1700000-2400000"`` as ``(first, last)`` env steps.
+
+    Raises:
+        ValueError: not two env step counts, the first no larger than the second, apart by "-".
+    """
+    parts = text.strip().lower().split("-")
+    if len(parts) != 2:
+        raise ValueError(f"--steps {text!r}: need FIRST-LAST, e.g. 1.7M-2.4M")
+    steps = []
+    for part in parts:
+        scale = _SUFFIX.get(part[-1:], 1)
+        number = part[:-1] if scale > 1 else part
+        try:
+            value = float(number) * scale
+        except ValueError:
+            raise ValueError(f"--steps {text!r}: {part!r} is not an env step count") from None
+        if not math.isfinite(value) or value < 0 or value != round(value):
+            raise ValueError(f"--steps {text!r}: {part!r} is not an env step count")
+        steps.append(int(round(value)))
+    if steps[0] > steps[1]:
+        raise ValueError(f"--steps {text!r}: the first step is after the last")
+    return steps[0], steps[1]
+
+
+def checkpoint_step(path: Path) -> int:
+    """The env step in a checkpoint's file name (``step_01700000.h5``: 1,700,000)."""
+    return int(path.stem.removeprefix("step_"))
+
+
+def race_steps(store: RunStore, track: str, races: int, steps: tuple[int, int], known: dict):
+    """Each checkpoint from env step ``steps[0]`` to ``steps[1]`` raced (:func:`race_each`)."""
+    first, last = steps
+    paths = [p for p in store.checkpoints() if first <= checkpoint_step(p) <= last]
+    return {"from_step": first, "to_step": last, **race_each(paths, track, races, known)}
+
+
+def report(
+    folder: Path,
+    races: int,
+    scan: bool = True,
+    average: int = 0,
+    last: int = 0,
+    steps: tuple[int, int] | None = None,
+) -> dict:
     store = RunStore.open(folder)
     cfg = store.config
     throughput = store.read_table("throughput")
@@ -144,6 +201,8 @@ def report(folder: Path, races: int, scan: bool = True, average: int = 0, last: 
     out["tail_average"] = race_tail_average(folder, cfg.env.track, races, average) if average \
         else None  # fmt: skip
     out["last"] = race_last(store, cfg.env.track, races, last, known) if last else None
+    out["steps_range"] = race_steps(store, cfg.env.track, races, steps, known) if steps \
+        else None  # fmt: skip
     full = first_full_checkpoint(store, cfg.env.track, races, known) if scan else None
     if full is not None:
         episodes = store.read_table("episodes")["step"]
@@ -178,21 +237,32 @@ def main() -> None:
     parser.add_argument(
         "--last", type=int, default=0, metavar="K", help="race each of the last K checkpoints too"
     )
+    parser.add_argument(
+        "--steps",
+        default=None,
+        metavar="A-B",
+        help="race each checkpoint from env step A to B too (e.g. 1.7M-2.4M)",
+    )
     args = parser.parse_args()
     if args.average < 0 or args.last < 0:
         parser.error("--average and --last take a number of checkpoints, 0 or more")
+    try:
+        steps = parse_step_range(args.steps) if args.steps else None
+    except ValueError as err:
+        parser.error(str(err))
     use_threads(args.threads)
     for folder in args.runs:  # before any racing: a glob that caught a log file fails at once
         try:
             RunStore.open(folder)
         except RunError as err:
             raise SystemExit(f"recipe_report.py: {err}") from None
-    rows = [report(folder, args.races, args.scan, args.average, args.last)
+    rows = [report(folder, args.races, args.scan, args.average, args.last, steps)
             for folder in args.runs]  # fmt: skip
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
             "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
             "min") + ((f"mean of last {args.average}",) if args.average else ()) \
-        + ((f"last {args.last}: holding, races finished",) if args.last else ())  # fmt: skip
+        + ((f"last {args.last}: holding, races finished",) if args.last else ()) \
+        + ((f"{args.steps}: holding, races finished",) if steps else ())  # fmt: skip
     print(" | ".join(head))
     for r in rows:
         b, f, full = r["best"] or {}, r["final"] or {}, r["first_full_checkpoint"] or {}
@@ -207,9 +277,9 @@ def main() -> None:
         if r["tail_average"]:
             a = r["tail_average"]
             cells += (f"{a['finished']}/{args.races} {_cell(a['mean_race_time'])} s",)
-        if r["last"]:
-            t = r["last"]
-            cells += (f"{t['holding']}/{len(t['checkpoints'])}, {t['finished']}/{t['races']}",)
+        for t in (r["last"], r["steps_range"]):
+            if t:
+                cells += (f"{t['holding']}/{len(t['checkpoints'])}, {t['finished']}/{t['races']}",)
         print(" | ".join(_cell(c) for c in cells))
     print(f"threads: {threads_used()}")
     if args.json:

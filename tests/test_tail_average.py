@@ -134,6 +134,43 @@ def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, mon
     assert recipe_report.report(three_checkpoints, races=1, scan=False)["last"] is None
 
 
+def test_recipe_report_races_the_checkpoints_of_a_step_range(three_checkpoints, monkeypatch):
+    recipe_report = load_benchmark("recipe_report")
+    raced = []
+    race_checkpoint = recipe_report.race_checkpoint
+
+    def counted(path, *args):
+        raced.append(path.name)
+        return race_checkpoint(path, *args)
+
+    monkeypatch.setattr(recipe_report, "race_checkpoint", counted)
+    row = recipe_report.report(three_checkpoints, races=2, scan=False, last=1, steps=(100, 250))
+    middle = row["steps_range"]
+    assert [r["checkpoint"] for r in middle["checkpoints"]] == ["step_00000100.h5",
+                                                              "step_00000200.h5"]  # fmt: skip
+    assert (middle["from_step"], middle["to_step"], middle["races"]) == (100, 250, 4)
+    assert middle["holding"] == sum(r["finished"] == 2 for r in middle["checkpoints"])
+    assert sorted(raced) == sorted(set(raced))  # the best, the final and the range: once each
+    assert recipe_report.report(three_checkpoints, races=1, scan=False)["steps_range"] is None
+
+
+@pytest.mark.parametrize(
+    "text, steps",
+    [("1.7M-2.4M", (1_700_000, 2_400_000)), ("400k-800K", (400_000, 800_000)),
+     ("100-100", (100, 100)), (" 0-2.5m ", (0, 2_500_000))],
+)  # fmt: skip
+def test_step_ranges_are_read_with_k_and_m(text, steps):
+    assert load_benchmark("recipe_report").parse_step_range(text) == steps
+
+
+@pytest.mark.parametrize(
+    "text", ["2.4M-1.7M", "1.7M", "1M-2M-3M", "a-2M", "1.5-3", "-1M-2M", "M-1M"]
+)
+def test_a_step_range_that_is_not_one_is_refused(text):
+    with pytest.raises(ValueError, match="--steps"):
+        load_benchmark("recipe_report").parse_step_range(text)
+
+
 def test_a_checkpoint_holds_at_nine_in_ten():
     holds = load_benchmark("recipe_report").holds
     assert holds({"finished": 9}, 10) and not holds({"finished": 8}, 10)
