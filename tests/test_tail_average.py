@@ -112,7 +112,9 @@ def test_a_new_run_starts_from_the_average(three_checkpoints, tmp_path):
     assert RunStore.open(run).config.run.init_from == str(mean)
 
 
-def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, monkeypatch):
+@pytest.fixture
+def counted_report(monkeypatch):
+    """benchmarks/recipe_report.py with its races counted: ``(module, names of raced files)``."""
     recipe_report = load_benchmark("recipe_report")
     raced = []
     race_checkpoint = recipe_report.race_checkpoint
@@ -122,6 +124,11 @@ def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, mon
         return race_checkpoint(path, *args)
 
     monkeypatch.setattr(recipe_report, "race_checkpoint", counted)
+    return recipe_report, raced
+
+
+def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, counted_report):
+    recipe_report, raced = counted_report
     row = recipe_report.report(three_checkpoints, races=2, scan=False, last=2)
     last = row["last"]
     names = [r["checkpoint"] for r in last["checkpoints"]]
@@ -134,16 +141,8 @@ def test_recipe_report_races_each_of_the_last_checkpoints(three_checkpoints, mon
     assert recipe_report.report(three_checkpoints, races=1, scan=False)["last"] is None
 
 
-def test_recipe_report_races_the_checkpoints_of_a_step_range(three_checkpoints, monkeypatch):
-    recipe_report = load_benchmark("recipe_report")
-    raced = []
-    race_checkpoint = recipe_report.race_checkpoint
-
-    def counted(path, *args):
-        raced.append(path.name)
-        return race_checkpoint(path, *args)
-
-    monkeypatch.setattr(recipe_report, "race_checkpoint", counted)
+def test_recipe_report_races_the_checkpoints_of_a_step_range(three_checkpoints, counted_report):
+    recipe_report, raced = counted_report
     row = recipe_report.report(three_checkpoints, races=2, scan=False, last=1, steps=(100, 250))
     middle = row["steps_range"]
     assert [r["checkpoint"] for r in middle["checkpoints"]] == ["step_00000100.h5",
