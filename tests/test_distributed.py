@@ -119,9 +119,12 @@ def test_a_ray_run_resumes_after_kill_9_of_the_learner(cluster, tmp_path):
     )
     env = {**os.environ, "RAY_ADDRESS": cluster, "OMP_NUM_THREADS": "1"}
     child = subprocess.Popen([sys.executable, str(script), str(path)], env=env)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(path.glob("checkpoints/step_*.h5"))) < 2:
+    deadline = time.monotonic() + 300  # a loaded two-core machine took over 120 s
+    while len(list(path.glob("checkpoints/step_*.h5"))) < 2:
         assert child.poll() is None, "the learner ended before it was killed"
+        if time.monotonic() > deadline:
+            child.kill()
+            pytest.fail("the learner wrote fewer than two checkpoints in 300 s")
         time.sleep(0.2)
     child.send_signal(signal.SIGKILL)
     child.wait()
