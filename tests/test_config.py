@@ -154,7 +154,8 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     mountain = build_config("fast", ["env.track=mountain"])
     assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 4_000_000
     assert (mountain.replay.seq_len, mountain.replay.burn_in, mountain.learner.n_step) == (16, 4, 5)
-    assert (farm.replay.seq_len, farm.learner.n_step) == (8, 3)
+    assert mountain.model.frame_stack == 4
+    assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     # what the user gives wins over the track's settings, whatever the order on the line
@@ -182,7 +183,9 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
-    # trained before mountain's track settings took sequences of 16, 5-step returns and 4M
+    "drqn-mountain.h5": ["env.track=mountain", "run.seed=1"],
+    # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
+    # steps and four stacked frames
     "drqn-fine-mountain.h5": [
         "env.track=mountain",
         "run.seed=2",
@@ -190,6 +193,7 @@ ONE_COMMAND_MODELS = {
         "replay.seq_len=8",
         "learner.n_step=3",
         "run.total_steps=2400000",
+        "model.frame_stack=1",
     ],
     "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine"],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],

@@ -151,11 +151,14 @@ TRACK_SETTINGS = {
         # found no driver there by 800k in any seed; gamma 0.97 finished training races in
         # every seed by 1.6M. Trained to 4M, with sequences of 16 and 5-step returns the last
         # eight checkpoints of 3 seeds finished 75 % of their races; with the preset's 8 and 3,
-        # 25 %. The finals still flip: 6, 5 and 5 of 10 (the preset's 0, 9 and 0).
+        # 25 %. Nothing on the screen shows the kart's speed: with conv1 seeing the last four
+        # frames (frame_stack 4) the last eight finished 86 % and 14 of 24 held (9 or 10 of
+        # 10), against 7 of 24 with one frame; the finals 9, 9 and 7 of 10, against 6, 5 and 5.
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
             "learner.n_step=5",
+            "model.frame_stack=4",
             "run.total_steps=4000000",
             "learner.lr_decay_start=1600000",
             "learner.lr_decay_steps=800000",
