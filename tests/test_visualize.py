@@ -137,6 +137,43 @@ def test_conv1_projection_with_bn_scale_is_the_gradient_of_the_activation():
     assert torch.allclose(recon, float(signal.sum()) * x.grad, atol=1e-5)
 
 
+def test_a_frame_stack_projects_onto_each_frame_of_its_stack_and_is_the_gradient_at_conv1():
+    """frame_stack = 3: the trace is of (N, 3, H, W) stacks, a projection has one picture per
+    frame of the stack (the gradient at conv1 with bn="scale"), and the pictures shown are the
+    newest frame's."""
+    torch.manual_seed(2)
+    model = DRQN((36, 36), 5, ModelConfig(channels=(4, 6, 6, 8), lstm_hidden=4, frame_stack=3))
+    model.eval()
+    x = torch.rand(2, 3, 36, 36, requires_grad=True)
+    trace = record(model, x.detach())
+    assert torch.allclose(trace.output("conv4").flatten(1), model.features(x.detach()))
+    for layer in ("conv1", "conv4"):
+        signal = activation_signal(trace, layer, 0, "map")
+        assert project(model, trace, layer, signal).shape == (2, 3, 36, 36)
+    channel = int(strongest_channels(trace, "conv1", 1)[0][0, 0])
+    unit = (activation_signal(trace, "conv1", channel, "max") > 0).float()
+    (model.conv1(x) * unit).sum().backward()
+    assert torch.allclose(project(model, trace, "conv1", unit, bn="scale"), x.grad, atol=1e-6)
+    channels, _, images = top_reconstructions(model, trace, "conv2", k=2)
+    newest = project(model, trace, "conv2", activation_signal(trace, "conv2", channels[:, 1]))
+    assert images.shape == (2, 2, 36, 36) and torch.equal(images[:, 1], newest[:, -1])
+    with pytest.raises(ValueError, match="takes 3 frame"):
+        record(model, x.detach()[:, 0])  # one frame a step for a network that stacks three
+
+
+def test_a_drives_inputs_are_the_stacks_the_network_saw_with_zeros_before_each_race():
+    frames = np.arange(1, 8, dtype=np.uint8)[:, None, None] * np.ones((1, 36, 36), np.uint8)
+    drove = frames_mod.Drive(frames, np.zeros(7), "farm", "policy", np.array([0, 4]))
+    assert np.array_equal(drove.inputs([1, 5]), frames[[1, 5]])
+    stacks = drove.inputs([0, 3, 4, 6], stack=3)
+    assert stacks.shape == (4, 3, 36, 36)
+    assert [list(s[:, 0, 0]) for s in stacks] == [[0, 0, 1], [2, 3, 4], [0, 0, 5], [5, 6, 7]]
+    # the same stacks as the network builds from the race's frames with its zero start
+    model = DRQN((36, 36), 5, ModelConfig(channels=(2, 2, 2, 2), lstm_hidden=2, frame_stack=3))
+    built, _ = model._stacked(torch.from_numpy(frames[4:])[None], None)
+    assert np.array_equal(built[0, [0, 2]].numpy(), stacks[2:])
+
+
 def test_strongest_channels_rank_by_peak_activation():
     torch.manual_seed(2)
     model = DRQN((72, 136), 5, ModelConfig())
@@ -311,6 +348,29 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, monkeypatch, tiny_run):
     assert_one_error_line(result)
     assert "models/drqn-farm.h5" in result.output
     assert not (tmp_path / "out").exists()  # nothing written before the inputs are checked
+
+
+def test_cli_draws_the_deconvolution_of_a_frame_stack_network(tmp_path):
+    """A network that stacks 3 frames (mountain's default stacks 4): the sheet and the frame
+    pictures come, and the page says which frame the pictures are on."""
+    from kartrl.envs.factory import make_env_factory
+    from kartrl.train import train
+
+    cfg = build_config("tiny", ["run.total_steps=60", "run.torch_threads=1", "model.frame_stack=3"])
+    store = RunStore.create(tmp_path / "run", cfg)
+    try:
+        train(cfg, make_env_factory(cfg), run=store)
+    finally:
+        store.close()
+    out = tmp_path / "pictures"
+    result = runner.invoke(app, ["visualize", "--checkpoint", str(tmp_path / "run"), "--layer",
+                                 "conv2", "--frames", "2", "--top", "2", "--steps", "30",
+                                 "--out", str(out)])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.glob("*.png")) == [
+        "conv2_frame00.png", "conv2_frame01.png", "conv2_sheet.png"
+    ]  # fmt: skip
+    assert "the newest of the 3 it stacks" in (out / "index.html").read_text()
 
 
 def test_cli_on_a_tiny_checkpoint_writes_pictures_and_the_index(tmp_path, tiny_run):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 
 from kartrl.model import DRQN
-from kartrl.visualize.deconv import LayerRecord, Trace, activation_signal, project
+from kartrl.visualize.deconv import LayerRecord, Trace, activation_signal, on_newest, project
 
 __all__ = ["DISTINCT", "FLOOR", "distinct_reconstructions", "frame_trace", "picture_correlations"]
 
@@ -85,8 +85,9 @@ def _pick(model, one: Trace, layer, k, order, peaks, threshold, where, bn, floor
         channel = int(order[rank])
         if peaks[channel] <= 0 or peaks[channel] < weakest:  # nor do the weaker ones
             break
-        image = project(model, one, layer, activation_signal(one, layer, channel, where), bn)
-        images[rank], units[rank] = image[0, 0], _unit(image[0, 0])
+        image = on_newest(project(model, one, layer, activation_signal(one, layer, channel, where),
+                                  bn))[0]  # fmt: skip
+        images[rank], units[rank] = image, _unit(image)
         if units[rank] is not None and all(
             float(units[rank] @ units[q]) <= threshold for q in kept
         ):
@@ -100,7 +101,7 @@ def _pick(model, one: Trace, layer, k, order, peaks, threshold, where, bn, floor
     for r in kept:
         if r not in images:  # a channel never projected (beyond the pool, or weak)
             signal = activation_signal(one, layer, int(order[r]), where)
-            images[r] = project(model, one, layer, signal, bn)[0, 0]
+            images[r] = on_newest(project(model, one, layer, signal, bn))[0]
     return kept, torch.stack([images[r] for r in kept])
 
 

@@ -14,8 +14,11 @@ maps one activation of a layer back to the input pixels that excited it:
    **ReLU**, and a **transposed convolution** with the block's own conv weights (same stride and
    padding, ``output_padding`` chosen so the result has the block input's size exactly).
 
-The reconstruction has the input's shape, ``(N, 1, H, W)``. It is signed: positive where more
-light would raise the activation, negative where less would.
+The reconstruction has the input's shape, ``(N, 1, H, W)``, or ``(N, k, H, W)`` for a network
+that stacks ``k`` frames (``model.frame_stack``), one picture per frame of the stack, oldest
+first. :func:`on_newest` keeps the newest frame's, the frame the step decides on: the pictures
+are drawn over it. It is signed: positive where more light would raise the activation,
+negative where less would.
 
 Batch norm
 ----------
@@ -51,6 +54,7 @@ __all__ = [
     "Trace",
     "activation_signal",
     "layer_index",
+    "on_newest",
     "prepare_frames",
     "project",
     "record",
@@ -104,7 +108,9 @@ class Trace:
 
 
 def prepare_frames(frames, device: torch.device | str = "cpu") -> torch.Tensor:
-    """``(H, W)`` or ``(N, H, W)`` frames (numpy or torch) -> the ``(N, 1, H, W)`` network input.
+    """``(H, W)`` or ``(N, H, W)`` frames, or ``(N, k, H, W)`` stacks of ``k`` frames for a
+    network with ``model.frame_stack = k`` (numpy or torch) -> the ``(N, 1 or k, H, W)`` network
+    input.
 
     uint8 frames are scaled by 1/255 and float frames used as given, as :class:`DRQN` does.
     """
@@ -112,20 +118,35 @@ def prepare_frames(frames, device: torch.device | str = "cpu") -> torch.Tensor:
     x = x.float() / 255.0 if x.dtype == torch.uint8 else x.float()
     if x.dim() == 2:
         x = x.unsqueeze(0)
-    if x.dim() != 3:
-        raise ValueError(f"frames must be (H, W) or (N, H, W), got shape {tuple(x.shape)}")
-    return x.unsqueeze(1).to(device)
+    if x.dim() == 3:
+        x = x.unsqueeze(1)
+    if x.dim() != 4:
+        raise ValueError(
+            f"frames must be (H, W), (N, H, W) or (N, k, H, W), got shape {tuple(x.shape)}"
+        )
+    return x.to(device)
+
+
+def on_newest(images: torch.Tensor) -> torch.Tensor:
+    """The newest frame's picture of :func:`project`'s ``(N, 1 or k, H, W)``: ``(N, H, W)``."""
+    return images[:, -1]
 
 
 @torch.no_grad()
 def record(model: DRQN, frames, upto: str = "conv4") -> Trace:
-    """Run ``frames`` through ``conv1 .. upto`` (eval mode), recording switches and sizes."""
+    """Run ``frames`` (see :func:`prepare_frames`) through ``conv1 .. upto`` (eval mode),
+    recording switches and sizes."""
     last = layer_index(upto)
     device = next(model.parameters()).device
     was_training = model.training
     model.eval()
     try:
         x = prepare_frames(frames, device)
+        if x.shape[1] != model.conv1.conv.in_channels:
+            raise ValueError(
+                f"the network takes {model.conv1.conv.in_channels} frame(s) a step, the input "
+                f"has {x.shape[1]}"
+            )
         trace = Trace(input=x, layers=[])
         for name, block in zip(LAYERS[: last + 1], model.conv_blocks, strict=False):
             size_in = x.shape
@@ -213,7 +234,8 @@ def _transposed_conv(x: torch.Tensor, conv: nn.Conv2d, size: torch.Size) -> torc
 def project(
     model: DRQN, trace: Trace, layer: str, signal: torch.Tensor, bn: str = "skip"
 ) -> torch.Tensor:
-    """Project ``signal`` (in ``layer``'s output space) back to pixels: ``(N, 1, H, W)``.
+    """Project ``signal`` (in ``layer``'s output space) back to pixels: ``(N, 1, H, W)``, or
+    ``(N, k, H, W)`` for a network that stacks ``k`` frames.
 
     For each block from ``layer`` down to conv1: max-unpool with the recorded switches (if the
     block pooled), ReLU, batch norm's scale when ``bn="scale"`` (see the module docstring), and a
@@ -266,11 +288,12 @@ def top_reconstructions(
 
     Returns:
         ``(channels, values, images)``: channels and their peak activations ``(N, k)`` and the
-        reconstructions ``(N, k, H, W)``.
+        reconstructions ``(N, k, H, W)`` (on the newest frame, :func:`on_newest`).
     """
     channels, values = strongest_channels(trace, layer, k)
     images = [
-        project(model, trace, layer, activation_signal(trace, layer, channels[:, r], where), bn)
+        on_newest(project(model, trace, layer,
+                          activation_signal(trace, layer, channels[:, r], where), bn))
         for r in range(channels.shape[1])
-    ]
-    return channels, values, torch.cat(images, dim=1)
+    ]  # fmt: skip
+    return channels, values, torch.stack(images, dim=1)

@@ -72,12 +72,30 @@ def nearest_action(controller: np.ndarray, vectors: np.ndarray) -> int:
 
 @dataclass
 class Drive:
-    """Observations of a drive: ``frames`` ``(T, H, W)`` uint8 and the ``actions`` taken."""
+    """Observations of a drive: ``frames`` ``(T, H, W)`` uint8, the ``actions`` taken, and
+    ``starts``, the index of each race's first frame (a new race starts when one ends)."""
 
     frames: np.ndarray
     actions: np.ndarray
     track: str
     driver: str
+    starts: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(1, np.int64))
+
+    def inputs(self, picks: np.ndarray, stack: int = 1) -> np.ndarray:
+        """What the network saw at the steps ``picks``: the frames ``(N, H, W)``, or with
+        ``stack = k > 1`` each frame with the ``k - 1`` before it, oldest first,
+        ``(N, k, H, W)``; before a race's first frame zeros, as the network starts a race
+        (:meth:`kartrl.model.DRQN.initial_state`)."""
+        picks = np.asarray(picks, np.int64)
+        if stack == 1:
+            return self.frames[picks]
+        out = np.zeros((len(picks), stack, *self.frames.shape[1:]), self.frames.dtype)
+        for n, t in enumerate(picks):
+            start = self.starts[np.searchsorted(self.starts, t, side="right") - 1]
+            for j in range(stack):
+                if t - (stack - 1 - j) >= start:
+                    out[n, j] = self.frames[t - (stack - 1 - j)]
+        return out
 
 
 class ExpertOnActions:
@@ -118,7 +136,7 @@ def drive(model, cfg: Config, steps: int = 300, driver: str = "policy", seed: in
         agent = RecurrentPolicy(model, epsilon=0.0)
     else:
         agent = ExpertOnActions(action_set(cfg.env.action_set)[1])
-    frames, actions = [], []
+    frames, actions, starts = [], [], []
 
     def keep(obs, action, reward, info) -> None:
         frames.append(np.asarray(obs, np.uint8))
@@ -128,11 +146,13 @@ def drive(model, cfg: Config, steps: int = 300, driver: str = "policy", seed: in
     try:
         race = 0
         while len(frames) < steps:
+            starts.append(len(frames))
             run_episode(agent, env, seed + race, on_step=keep, max_steps=steps - len(frames))
             race += 1
     finally:
         env.close()
-    return Drive(np.stack(frames), np.asarray(actions), cfg.env.track, driver)
+    return Drive(np.stack(frames), np.asarray(actions), cfg.env.track, driver,
+                 np.asarray(starts, np.int64))  # fmt: skip
 
 
 def spread(count: int, n: int) -> np.ndarray:

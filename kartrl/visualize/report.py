@@ -131,12 +131,6 @@ def make_report(
     ckpt = None
     if deconv or streams:
         ckpt = load_checkpoint(find_checkpoint(checkpoint))
-        if deconv and ckpt.config.model.frame_stack > 1:
-            raise KartrlError(
-                f"{ckpt.path}: the deconvolution pictures are drawn for networks that see one "
-                f"frame; this one stacks {ckpt.config.model.frame_stack} (--streams and --run "
-                "still work)"
-            )
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -178,10 +172,13 @@ def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, 
     cfg = with_track(ckpt.config, track)
     drove = drive(ckpt.model, cfg, steps=steps, driver=driver, seed=seed)
     picks = spread(len(drove.frames), n_frames)
+    stack = cfg.model.frame_stack
+    inputs = drove.inputs(picks, stack) if stack > 1 else None
     title = f"{ckpt.path.name} (step {ckpt.step:,}) on {cfg.env.track}, driven by {driver}"
     sections = []
     for layer in layer_names:
-        analysis = analyse_layer(ckpt.model, drove.frames[picks], picks, layer, top, bn, distinct)
+        analysis = analyse_layer(ckpt.model, drove.frames[picks], picks, layer, top, bn, distinct,
+                                 inputs)  # fmt: skip
         sheet = contact_sheet(analysis, out / f"{layer}_sheet.png", f"{layer} · {title}")
         pictures = layer_pictures(analysis, out, f"{layer} · {title}")
         result.files += [sheet, *(p.path for p in pictures)]
@@ -193,7 +190,8 @@ def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, 
         sections.append(_section(
             f"{layer}: feature maps and deconvolution",
             f"{layer} has {c} channels of {h}x{w}. Each row of the sheet: the frame the "
-            f"network saw, an overlay of where the {k} channels shown look, and the strongest "
+            f"network saw{_stacked_note(stack)}, an overlay of where the {k} channels shown look, "
+            "and the strongest "
             f"activation of {which}, projected back to pixels (red: brighter there raises it, "
             "blue: darker there raises it; the title gives each channel's rank by peak on the "
             "frame). Below, one picture per frame adds the layer's feature maps, the paper's "
@@ -205,6 +203,14 @@ def _deconvolution(ckpt, layer_names, track, n_frames, top, out, driver, steps, 
         f"layers {', '.join(layer_names)}"
     )
     return sections
+
+
+def _stacked_note(stack: int) -> str:
+    """How the deconvolution section names a network's input of ``stack`` frames."""
+    if stack == 1:
+        return ""
+    return (f" (the newest of the {stack} it stacks; the pictures are the projection onto that "
+            "frame)")  # fmt: skip
 
 
 def _streams(ckpt, track, seed, out, result) -> str:

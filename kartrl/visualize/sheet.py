@@ -151,12 +151,16 @@ def analyse_layer(
     top: int,
     bn: str = "skip",
     distinct: float = DISTINCT,
+    inputs: np.ndarray | None = None,
 ) -> LayerAnalysis:
     """Feature maps of ``layer`` and deconvolutions of ``top`` channels per frame: the strongest
     that differ, a channel passed over when its picture correlates above ``distinct`` with one
-    shown already (``1``: the ``top`` strongest)."""
+    shown already (``1``: the ``top`` strongest). ``inputs``: what the network saw at each
+    frame when that is more than the frame, ``(N, k, H, W)`` for a network that stacks ``k``
+    frames (:meth:`Drive.inputs <kartrl.visualize.frames.Drive.inputs>`); the pictures are then
+    on the newest frame of each stack, the frame itself."""
 
-    trace = record(model, frames, upto=layer)
+    trace = record(model, frames if inputs is None else inputs, upto=layer)
     channels, values, recons, ranks = distinct_reconstructions(
         model, trace, layer, top, threshold=distinct, bn=bn
     )
