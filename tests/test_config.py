@@ -178,8 +178,8 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 
 
 # The shipped DRQNs that came from one command, and that command's options (models/README.md).
-# Their runs were started as --preset cpu with the fast preset's values given by --set, before
-# the preset existed; the test holds the preset to them.
+# Their runs were started before their settings were the preset's (as --preset cpu with the fast
+# preset's values given by --set, or as a sweep's --arm); the test holds the preset to them.
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
