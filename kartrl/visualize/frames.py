@@ -89,12 +89,10 @@ class Drive:
         picks = np.asarray(picks, np.int64)
         if stack == 1:
             return self.frames[picks]
-        out = np.zeros((len(picks), stack, *self.frames.shape[1:]), self.frames.dtype)
-        for n, t in enumerate(picks):
-            start = self.starts[np.searchsorted(self.starts, t, side="right") - 1]
-            for j in range(stack):
-                if t - (stack - 1 - j) >= start:
-                    out[n, j] = self.frames[t - (stack - 1 - j)]
+        steps = picks[:, None] + np.arange(1 - stack, 1)  # (N, k): each pick and the k-1 before
+        race_start = self.starts[np.searchsorted(self.starts, picks, side="right") - 1]
+        out = self.frames[np.maximum(steps, 0)]
+        out[steps < race_start[:, None]] = 0
         return out
 
 
