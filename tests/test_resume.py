@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -217,6 +218,21 @@ def test_live_run_is_readable_while_training_writes(tmp_path):
     assert result.exit_code == 0
     (row,) = json.loads(result.output)
     assert row["episodes"] == 3 and row["latest_checkpoint"] == "step_00000150.h5"
+
+
+def test_runs_list_finds_a_sweeps_runs_below_their_arms(tmp_path, good_run):
+    """``kartrl sweep`` lays runs out as ``FOLDER/ARM/seed-N``: all are listed, by that path."""
+    sweep = tmp_path / "sweep"
+    for name in ("a=1/seed-0", "a=1/seed-1", "a=2/seed-0", "plain"):
+        shutil.copytree(good_run, sweep / name)
+    (sweep / "a=2" / "notes").mkdir()
+    result = runner.invoke(app, ["runs", "list", str(sweep), "--json"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.output)
+    found = sorted(Path(row["run"]).relative_to(sweep).as_posix() for row in rows)
+    assert found == ["a=1/seed-0", "a=1/seed-1", "a=2/seed-0", "plain"]
+    table = runner.invoke(app, ["runs", "list", str(sweep)], env={"COLUMNS": "200"})
+    assert table.exit_code == 0 and "a=1/seed-1" in table.output and "a=2/seed-0" in table.output
 
 
 def test_two_writers_of_one_run_lose_no_rows(tmp_path, good_run):

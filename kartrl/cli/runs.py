@@ -21,7 +21,10 @@ runs_app = typer.Typer(help="List, inspect, export and compare run folders.", no
 @runs_app.command("list", cls=Command)
 def runs_list(
     folder: Annotated[
-        str, typer.Argument(metavar="FOLDER", help="Folder holding run folders.")
+        str,
+        typer.Argument(
+            metavar="FOLDER", help="Folder holding run folders, at any depth (sweeps: ARM/seed-N)."
+        ),
     ] = "runs",
     as_json: AsJson = False,
 ):
@@ -31,7 +34,7 @@ def runs_list(
         from kartrl.runs.summary import find_runs, summarize_run  # lazy: CLI start-up
 
         rows, skipped = [], []
-        for path in find_runs(folder):
+        for path in find_runs(folder, nested=True):
             try:
                 rows.append(summarize_run(path))
             except RunError as exc:  # a damaged run: say so, go on
@@ -49,7 +52,7 @@ def runs_list(
     for r in rows:
         rate = r["finish_rate_recent"]
         table.add_row(
-            Path(r["run"]).name, r["kind"], r["track"], r["preset"],
+            _run_name(r["run"], folder), r["kind"], r["track"], r["preset"],
             f"{r['steps']:,}/{r['total_steps']:,}", f"{r['episodes']:,}",
             fmt_time(r["best_reward"]), "—" if rate is None else f"{100 * rate:.0f} %",
             r["latest_checkpoint"] or "—",
@@ -57,6 +60,15 @@ def runs_list(
     console.print(table)
     for note in skipped:
         console.print(f"[dim]skipped: {note}[/]", highlight=False)
+
+
+def _run_name(run: str, folder: str) -> str:
+    """A listed run's path below the listed folder (``ARM/seed-N`` in a sweep), else its name."""
+    path = Path(run)
+    try:
+        return path.relative_to(folder).as_posix() if path != Path(folder) else path.name
+    except ValueError:
+        return path.name
 
 
 @runs_app.command("show", cls=Command)

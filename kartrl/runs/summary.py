@@ -29,14 +29,18 @@ from kartrl.runs.platforms import read_platforms
 from kartrl.runs.store import RunStore
 
 
-def find_runs(folder: str | Path) -> list[Path]:
-    """Run folders directly in ``folder`` (or ``folder`` itself if it is one), sorted."""
+def find_runs(folder: str | Path, nested: bool = False) -> list[Path]:
+    """Run folders directly in ``folder`` (or ``folder`` itself if it is one), sorted; with
+    ``nested``, at any depth below it (a sweep's ``ARM/seed-N``), never inside a run folder."""
     folder = Path(folder)
     if (folder / RunStore.FILE).is_file():
         return [folder]
     if not folder.is_dir():
         raise RunError(f"{folder} is not a folder")
-    return sorted(p for p in folder.iterdir() if (p / RunStore.FILE).is_file())
+    if not nested:
+        return sorted(p for p in folder.iterdir() if (p / RunStore.FILE).is_file())
+    runs = sorted(p.parent for p in folder.rglob(RunStore.FILE))
+    return [p for p in runs if not any(q in runs for q in p.parents)]
 
 
 def newest_run(folder: str | Path = "runs", track: str | None = None) -> Path | None:
