@@ -63,12 +63,10 @@ def runs_list(
 
 
 def _run_name(run: str, folder: str) -> str:
-    """A listed run's path below the listed folder (``ARM/seed-N`` in a sweep), else its name."""
+    """A listed run's path below the listed folder (``ARM/seed-N`` in a sweep); its name when
+    the folder is the run itself."""
     path = Path(run)
-    try:
-        return path.relative_to(folder).as_posix() if path != Path(folder) else path.name
-    except ValueError:
-        return path.name
+    return path.name if path == Path(folder) else path.relative_to(folder).as_posix()
 
 
 @runs_app.command("show", cls=Command)

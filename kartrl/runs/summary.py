@@ -29,9 +29,15 @@ from kartrl.runs.platforms import read_platforms
 from kartrl.runs.store import RunStore
 
 
+def folders_below(folder: str | Path) -> list[Path]:
+    """Every folder at any depth below ``folder`` that holds a ``run.h5``, sorted (a sweep's
+    runs are two down: ``ARM/seed-N``)."""
+    return sorted(p.parent for p in Path(folder).rglob(RunStore.FILE))
+
+
 def find_runs(folder: str | Path, nested: bool = False) -> list[Path]:
     """Run folders directly in ``folder`` (or ``folder`` itself if it is one), sorted; with
-    ``nested``, at any depth below it (a sweep's ``ARM/seed-N``), never inside a run folder."""
+    ``nested``, at any depth below it (:func:`folders_below`)."""
     folder = Path(folder)
     if (folder / RunStore.FILE).is_file():
         return [folder]
@@ -39,8 +45,7 @@ def find_runs(folder: str | Path, nested: bool = False) -> list[Path]:
         raise RunError(f"{folder} is not a folder")
     if not nested:
         return sorted(p for p in folder.iterdir() if (p / RunStore.FILE).is_file())
-    runs = sorted(p.parent for p in folder.rglob(RunStore.FILE))
-    return [p for p in runs if not any(q in runs for q in p.parents)]
+    return folders_below(folder)
 
 
 def newest_run(folder: str | Path = "runs", track: str | None = None) -> Path | None:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from kartrl.runs.errors import RunError
 from kartrl.runs.store import RunStore
+from kartrl.runs.summary import folders_below
 from kartrl.sweep.folder import read_plan
 
 __all__ = ["find_compare_runs"]
@@ -53,7 +54,7 @@ def find_compare_runs(paths: Iterable[str | Path]) -> tuple[list[tuple[Path, str
         elif (given / RunStore.FILE).is_file():
             candidates = [given]
         else:
-            candidates = sorted(p.parent for p in given.rglob(RunStore.FILE))
+            candidates = folders_below(given)
             if not candidates:
                 notes.append(f"{given}: no run folders in it")
         for path in candidates:
