@@ -174,3 +174,48 @@ def test_a_checkpoint_holds_at_nine_in_ten():
     holds = load_benchmark("recipe_report").holds
     assert holds({"finished": 9}, 10) and not holds({"finished": 8}, 10)
     assert holds({"finished": 1}, 1) and not holds({"finished": 0}, 1)
+
+
+def _report_row(run, track, seed, best, final, mean):
+    """One run's row of a recipe_report.py JSON: (finished, race time) for each of its models."""
+    model = lambda step, f: {"step": step, "finished": f[0], "mean_race_time": f[1]}  # noqa: E731
+    return {"run": run, "track": track, "seed": seed, "steps": 400,
+            "best": model(200, best), "final": model(400, final),
+            "tail_average": model(400, mean)}  # fmt: skip
+
+
+def test_model_choice_pools_reports_run_by_run_and_counts_a_repeated_run_once(tmp_path):
+    model_choice = load_benchmark("model_choice")
+    a = [_report_row("a/seed-0", "farm", 0, (10, 80.0), (0, None), (9, 82.0)),
+         _report_row("a/seed-1", "farm", 1, (10, 81.0), (10, 84.0), (10, 83.0)),
+         {"run": "a/seed-2", "track": "farm", "seed": 2, "tail_average": None}]  # fmt: skip
+    again = a[1] | {"run": "a-again/seed-1"}  # the same figures: a rerun that repeated it
+    b = [_report_row("b/seed-0", "mountain", 0, (7, 140.0), (9, 150.0), (8, 145.0)), again]
+    (tmp_path / "a-recipe.json").write_text(json.dumps(a))
+    (tmp_path / "b-recipe.json").write_text(json.dumps(b))
+    out = tmp_path / "choice.json"
+    result = model_choice.main([str(tmp_path / "a-recipe.json"), str(tmp_path / "b-recipe.json"),
+                                "--json", str(out)])  # fmt: skip
+    assert json.loads(out.read_text()) == json.loads(json.dumps(result))
+    assert [r["run"] for r in result["runs"]] == ["a/seed-0", "a/seed-1", "b/seed-0"]
+    assert result["repeats"] == ["b-recipe: a-again/seed-1 repeats a-recipe: a/seed-1"]
+    every = result["groups"]["all"]
+    counts = {m: (f["hold"], f["finished"]) for m, f in every["models"].items()}
+    assert counts == {"best": (2, 27), "final": (2, 19), "tail_average": (2, 27)}
+    low, high = every["models"]["final"]["share_ci"]
+    assert low <= 19 / 30 <= high and low < high
+    mean_vs_final = every["pairs"]["tail_average - final"]
+    assert (mean_vs_final["more"], mean_vs_final["same"], mean_vs_final["fewer"]) == (1, 1, 1)
+    assert mean_vs_final["mean"] == round((9 - 0 + 10 - 10 + 8 - 9) / 3, 2)
+    # both hold only in a/seed-1 (b/seed-0's mean finishes 8 of 10): 83 s against 84 s
+    assert (mean_vs_final["both_hold"], mean_vs_final["time_diff"]) == (1, -1.0)
+    assert result["groups"]["farm"]["models"]["best"]["share_ci"] == [1.0, 1.0]
+    assert set(result["groups"]) == {"all", "farm", "mountain"}
+
+
+def test_model_choice_refuses_reports_without_the_mean_of_the_last_checkpoints(tmp_path):
+    report = tmp_path / "old-recipe.json"
+    report.write_text(json.dumps([{"run": "r", "track": "farm", "seed": 0}]))
+    with pytest.raises(SystemExit) as exit_info:
+        load_benchmark("model_choice").main([str(report)])
+    assert exit_info.value.code == 2
