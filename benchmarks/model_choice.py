@@ -4,7 +4,8 @@ Every ``benchmarks/recipe_report.py --average K`` report saved under ``benchmark
 raced, for each run, three models from seeds 0-9: the loop's ``best`` (chosen by its
 evaluations on seeds 1000+), the final checkpoint, and the mean of the last K checkpoints'
 weights (``kartrl runs export RUN --average K``). This script pools those runs, whatever their
-recipe, and compares the three models run by run, without the run folders:
+recipe, and compares the three models run by run (each comparison is of one run's models),
+without the run folders:
 
 * per track and over all runs: how many runs' model holds (finishes at least 9 of its races,
   the issue's bar for a final) and how many races it finishes, with a percentile bootstrap
@@ -14,9 +15,8 @@ recipe, and compares the three models run by run, without the run folders:
   where both hold, how much faster or slower one drives (the mean of its race-time differences).
 
 A run that appears in two reports with the same figures (a rerun that repeated the runs bit for
-bit) is counted once. Recipes differ in track, budget and settings; each comparison is within a
-run, so that is what the pooling keeps fair, and the runs of one recipe are not independent
-draws of one distribution: read the intervals as a guide.
+bit) is counted once. Recipes differ in track, budget and settings, and the runs of one recipe
+are not independent draws of one distribution: read the intervals as a guide.
 
     python benchmarks/model_choice.py benchmarks/results/*-recipe.json
     python benchmarks/model_choice.py benchmarks/results/*-recipe.json --json choice.json
@@ -41,11 +41,14 @@ HOLD = 0.9  # the share of races a model that holds finishes
 def load_runs(paths: list[Path]) -> tuple[list[dict], list[str]]:
     """The runs of every report in ``paths`` that raced all three models: one dict per run
     (``report``, ``run``, ``track``, ``seed``, per model its races finished and, as
-    ``MODEL_time``, their mean race time), and a line for
-    each run left out as a repeat of one already counted."""
+    ``MODEL_time``, their mean race time), and a line for each run left out as a repeat of one
+    already counted. A file that is not a report's JSON: :class:`ValueError`."""
     runs, seen, repeats = [], {}, []
     for path in paths:
-        rows = json.loads(path.read_text())
+        try:
+            rows = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ValueError(f"{path}: not a recipe_report.py JSON file ({err})") from err
         if not isinstance(rows, list):
             continue
         for row in rows:
@@ -131,7 +134,10 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--races", type=int, default=10, help="races each model ran (10)")
     parser.add_argument("--json", type=Path, help="write every figure to this file")
     args = parser.parse_args(argv)
-    runs, repeats = load_runs(args.reports)
+    try:
+        runs, repeats = load_runs(args.reports)
+    except ValueError as err:
+        parser.error(str(err))
     if not runs:
         parser.error("no run in these reports raced the mean of its last checkpoints (--average)")
     if max(max(r[m] for m in MODELS) for r in runs) > args.races:

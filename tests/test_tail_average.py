@@ -219,3 +219,7 @@ def test_model_choice_refuses_reports_without_the_mean_of_the_last_checkpoints(t
     with pytest.raises(SystemExit) as exit_info:
         load_benchmark("model_choice").main([str(report)])
     assert exit_info.value.code == 2
+    report.write_text("[{")  # cut short
+    with pytest.raises(SystemExit) as exit_info:
+        load_benchmark("model_choice").main([str(report)])
+    assert exit_info.value.code == 2
