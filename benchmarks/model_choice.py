@@ -26,16 +26,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from kartrl.runs.compare.stats import bootstrap_ci
 
+sys.path.insert(0, str(Path(__file__).parent))  # the reports' own rule for a model that holds
+from recipe_report import holds  # noqa: E402
+
 MODELS = ("best", "final", "tail_average")
 NAMES = {"best": "best", "final": "final", "tail_average": "mean of last K"}
 PAIRS = (("tail_average", "final"), ("best", "tail_average"), ("best", "final"))
-HOLD = 0.9  # the share of races a model that holds finishes
 
 
 def load_runs(paths: list[Path]) -> tuple[list[dict], list[str]]:
@@ -77,7 +80,8 @@ def summarise(runs: list[dict], races: int) -> dict:
     for m in MODELS:
         finished = np.array([r[m] for r in runs], dtype=float)
         ci = bootstrap_ci(finished / races)  # None for one run
-        models[m] = {"runs": len(runs), "hold": int((finished >= HOLD * races).sum()),
+        models[m] = {"runs": len(runs),
+                     "hold": sum(holds({"finished": r[m]}, races) for r in runs),
                      "finished": int(finished.sum()), "races": races * len(runs),
                      "share": round(float(finished.mean() / races), 3),
                      "share_ci": ci and [round(ci[0], 3), round(ci[1], 3)]}  # fmt: skip
@@ -86,7 +90,7 @@ def summarise(runs: list[dict], races: int) -> dict:
         diff = np.array([r[a] - r[b] for r in runs], dtype=float)
         ci = bootstrap_ci(diff)
         both = [r[f"{a}_time"] - r[f"{b}_time"] for r in runs
-                if min(r[a], r[b]) >= HOLD * races]  # fmt: skip
+                if holds({"finished": min(r[a], r[b])}, races)]  # fmt: skip
         pairs[f"{a} - {b}"] = {
             "more": int((diff > 0).sum()),
             "same": int((diff == 0).sum()),
