@@ -28,9 +28,11 @@ TABLES = ("episodes", "updates")
 
 
 def load_benchmark(name: str):
-    """The script ``benchmarks/<name>.py`` as a module (the benchmarks are not a package)."""
+    """The script ``benchmarks/<name>.py`` as a module (the benchmarks are not a package),
+    registered under ``name`` as an import would (dataclasses look their module up there)."""
     spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
 

@@ -24,6 +24,7 @@ class ExpertDriver:
         grip_margin: fraction of the kart's grip the expert uses in bends (0.95).
         max_stick: fraction of the stick's range the expert plans its bend speeds for (0.5 when
             its steering will be rounded to the paper's half-stick left/right).
+        brake_margin: fraction of the kart's braking the expert plans with (0.8).
     """
 
     def __init__(
@@ -33,11 +34,13 @@ class ExpertDriver:
         lookahead: tuple[float, float] = (4.0, 0.4),
         grip_margin: float = 0.95,
         max_stick: float = 1.0,
+        brake_margin: float = 0.8,
     ):
         self.track = track
         self.params = params or KartParams()
         self.lookahead = lookahead
         self.grip_margin = grip_margin
+        self.brake_margin = brake_margin
         curvature = np.maximum(np.abs(track.curvature), 1e-4)
         radius = np.maximum(max_stick / curvature - self.params.r_min, 0.5)
         # the fastest speed the kart can hold through each centre-line sample
@@ -64,7 +67,7 @@ class ExpertDriver:
         stick = max(-1.0, min(1.0, stick)) * STICK_MAX
 
         # the speed now from which every bend ahead can still be made by braking
-        brake = self.params.brake * 0.8
+        brake = self.params.brake * self.brake_margin
         horizon = speed * speed / (2 * brake) + 10.0
         count = int(horizon / SAMPLE_SPACING) + 1
         idx = (self._index + np.arange(count)) % n
