@@ -81,6 +81,7 @@ RULES: tuple[Rule, ...] = (
     Rule("run.keep_checkpoints", _positive, "need at least 1"),
     Rule("run.eval_episodes", _non_negative, "need >= 0 (0: none)"),
     Rule("run.eval_seed", _non_negative, "need >= 0"),
+    Rule("run.end_average", _non_negative, "need >= 0 (0: off)"),
     choice("run.device", ("cpu", "cuda", "auto")),
     Rule("run.seed", lambda x: 0 <= x < 2**63, "need 0 or more"),
     Rule("run.num_envs", lambda x: 1 <= x <= 1024, "need 1 to 1024"),

@@ -273,6 +273,11 @@ class RunConfig:
             to the run's ``evaluations`` table and ``checkpoints/best`` names the best
             checkpoint (see :mod:`kartrl.train.validation`).
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
+        end_average: at the end of a run (``total_steps`` reached, not on a stop), write
+            ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks,
+            and make it the run's model: ``checkpoints/best`` names it, so ``kartrl race``,
+            ``eval``, ``visualize`` and ``runs export`` take it (``0``: off; the ``best`` stays
+            the best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
         init_from: a checkpoint file whose online network starts this run (``""``: random
             weights); the target network starts as its copy. Replay, optimiser, exploration
             schedule and counters start fresh. The network sections must match.
@@ -296,6 +301,7 @@ class RunConfig:
     keep_checkpoints: int = 2
     eval_episodes: int = 0
     eval_seed: int = 1000
+    end_average: int = 0
     init_from: str = ""
     init_optimizer: bool = False
     device: str = "auto"
@@ -365,6 +371,13 @@ class Config(SectionedConfig):
             raise ValueError(
                 f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
                 "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
+            )
+        run = self.run
+        written = run.total_steps // run.checkpoint_every if run.checkpoint_every else 1
+        if run.end_average > max(written, 1):
+            raise ValueError(
+                f"run.end_average={run.end_average} averages more checkpoints than the run "
+                f"writes ({max(written, 1)}: run.total_steps / run.checkpoint_every)"
             )
         streams = self.run.num_envs * max(1, self.run.actors)
         if r.capacity < 2 * r.seq_len * streams:

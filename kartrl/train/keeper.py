@@ -19,7 +19,7 @@ from kartrl.config import Config
 from kartrl.envs.factory import EnvFactory
 from kartrl.machine import compute_platform
 from kartrl.progress import Progress
-from kartrl.runs import RunStore
+from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
 from kartrl.runs.platforms import record_platform
 from kartrl.runs.store import ResumePoint
 from kartrl.train.learner import Learner
@@ -100,6 +100,8 @@ class RunKeeper:
                 notes.append("no checkpoint yet: starting again from step 0")
             self.run.truncate_after(point.step)
             self.run.remove_temporaries()
+            for stale in self.run.checkpoint_dir.glob("mean_last_*.h5"):
+                stale.unlink()  # the end model of a run that now trains on (see end())
             self.best = best_row(self.run.read_table("evaluations"), r.eval_episodes,
                                  r.eval_seed, point.step)  # fmt: skip
             self.run.set_best(self.run.checkpoint_path(self.best["step"]) if self.best else None)
@@ -161,6 +163,31 @@ class RunKeeper:
             self.run.set_best(path)
             self.report.message(f"best so far: {path.name}")
         self.last = path
+        return path
+
+    def end(self, learner: Learner) -> Path | None:
+        """With ``run.end_average = K``: write ``checkpoints/mean_last_K.h5``, the mean of the
+        last ``K`` checkpoints' networks (:func:`kartrl.runs.average_checkpoints`), race it as
+        a checkpoint is raced (reported, not a row of the table: those are the checkpoints')
+        and point ``checkpoints/best`` at it; returns it (``None`` when off or without a run).
+        A resume that trains on removes the file and names the best evaluated checkpoint again
+        (:meth:`begin`) until its own end."""
+        k, r = self.cfg.run.end_average, self.cfg.run
+        if self.run is None or k == 0:
+            return None
+        kept = self.run.checkpoints()[-k:]
+        path = average_checkpoints(kept, self.run.checkpoint_dir / f"mean_last_{k}.h5")
+        what = f"the mean of {len(kept)} checkpoints, {kept[0].name} to {kept[-1].name}"
+        if r.eval_episodes > 0:
+            if self.eval_env is None:
+                self.eval_env = self.env_factory()
+            mean = load_checkpoint(path, device=learner.device)
+            row = greedy_evaluation(mean.model, self.eval_env, r.eval_episodes, r.eval_seed,
+                                    mean.step)  # fmt: skip
+            what += (f": {r.eval_episodes - row['dnf']}/{r.eval_episodes} finished, "
+                     f"mean reward {row['reward_mean']:.1f}")  # fmt: skip
+        self.run.set_best(path)
+        self.report.message(f"the run's model ({path.name}, checkpoints/best): {what}")
         return path
 
     def saved_at(self, step: int) -> bool:

@@ -119,10 +119,13 @@ class Session:
                           self.replay, self.ratio, self.cfg, last=last)  # fmt: skip
 
     def end(self, steps: int, stopped: bool, actor: dict[str, Any] | None) -> TrainResult:
-        """The last counters, the last checkpoint (no evaluation after a stop) and a summary."""
+        """The last counters, the last checkpoint (no evaluation after a stop), the run's end
+        model (``run.end_average``, not after a stop) and a summary."""
         self.status(steps, last=True)
         if not self.keeper.saved_at(steps):
             self.save(steps, actor, evaluate=not stopped)
+        if not stopped:
+            self.keeper.end(self.learner)
         learner = self.learner
         self.report.message(
             f"{steps} steps, {learner.episodes} episodes, {learner.updates} updates "

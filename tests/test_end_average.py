@@ -1,0 +1,82 @@
+"""``run.end_average``: a run that ends with the mean of its last checkpoints as its model."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from kartrl.config import build_config
+from kartrl.envs.factory import make_env_factory
+from kartrl.progress import RecordingProgress
+from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
+from kartrl.runs.summary import race_checkpoint
+from kartrl.train import train
+
+
+def tiny(total: int, *extra: str):
+    return build_config("tiny", [f"run.total_steps={total}", "run.checkpoint_every=100",
+                                 "run.eval_episodes=2", *extra])  # fmt: skip
+
+
+def assert_same_network(a, b) -> None:
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(tmp_path):
+    cfg, plain = tiny(300, "run.end_average=2"), tiny(300)
+    progress = RecordingProgress()
+    result = train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "a", cfg),
+                   progress=progress)  # fmt: skip
+    reference = train(plain, make_env_factory(plain), run=RunStore.create(tmp_path / "b", plain))
+    wa, wb = result.learner.online.state_dict(), reference.learner.online.state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)  # the training itself is the same
+
+    store = RunStore.open(tmp_path / "a")
+    mean = store.checkpoint_dir / "mean_last_2.h5"
+    assert store.best_checkpoint() == mean == race_checkpoint(tmp_path / "a")
+    assert [p.name for p in store.checkpoints()] == [f"step_{s:08d}.h5" for s in (100, 200, 300)]
+    expected = average_checkpoints(store.checkpoints()[-2:], tmp_path / "expected.h5")
+    assert_same_network(load_checkpoint(mean), load_checkpoint(expected))
+    assert store.latest_checkpoint().name == "step_00000300.h5"  # a resume still starts there
+    assert len(store.read_table("evaluations")["step"]) == 3  # the checkpoints' rows only
+    said = [m for m in progress.messages if "mean_last_2.h5" in m]
+    assert len(said) == 1 and "step_00000200.h5 to step_00000300.h5" in said[0]
+    assert "/2 finished" in said[0]
+    assert RunStore.open(tmp_path / "b").best_checkpoint().name.startswith("step_")
+
+
+def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tmp_path):
+    cfg = tiny(300, "run.end_average=2")
+    run = tmp_path / "run"
+    train(cfg, make_env_factory(cfg), run=RunStore.create(run, cfg), stop=lambda: True)
+    store = RunStore.open(run)
+    assert not list(store.checkpoint_dir.glob("mean_last_*"))
+
+    train(cfg, make_env_factory(cfg), run=store, resume=True)
+    assert RunStore.open(run).best_checkpoint().name == "mean_last_2.h5"
+
+    longer = tiny(400, "run.end_average=2")
+    store = RunStore.open(run)
+    store.update_config(longer)
+    calls = iter([False] * 3 + [True] * 1000)  # train on a little past 300, then stop
+    train(longer, make_env_factory(longer), run=store, resume=True, stop=lambda: next(calls))
+    store = RunStore.open(run)
+    assert not (store.checkpoint_dir / "mean_last_2.h5").exists()  # it trained on: no end model
+    assert store.best_checkpoint().name.startswith("step_")
+
+    train(longer, make_env_factory(longer), run=store, resume=True)
+    store = RunStore.open(run)
+    assert store.best_checkpoint().name == "mean_last_2.h5"
+    last_two = store.checkpoints()[-2:]
+    assert load_checkpoint(last_two[-1]).step == 400
+    expected = average_checkpoints(last_two, tmp_path / "expected.h5")
+    assert_same_network(load_checkpoint(store.best_checkpoint()), load_checkpoint(expected))
+
+
+def test_end_average_must_fit_the_checkpoints_a_run_writes():
+    assert tiny(300, "run.end_average=3").run.end_average == 3
+    with pytest.raises(ValueError, match="more checkpoints than the run writes"):
+        tiny(300, "run.end_average=4")
+    with pytest.raises(ValueError, match="end_average"):
+        tiny(300, "run.end_average=-1")
