@@ -275,9 +275,9 @@ class RunConfig:
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         end_average: at the end of a run (``total_steps`` reached, not on a stop), write
             ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks,
-            and make it the run's model: ``checkpoints/best`` names it, so ``kartrl race``,
-            ``eval``, ``visualize`` and ``runs export`` take it (``0``: off; the ``best`` stays
-            the best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
+            and point ``checkpoints/best`` at it, so ``kartrl race`` and any command given
+            ``latest-run`` or ``RUN/checkpoints/best`` take it (``0``: off; ``best`` stays the
+            best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
         init_from: a checkpoint file whose online network starts this run (``""``: random
             weights); the target network starts as its copy. Replay, optimiser, exploration
             schedule and counters start fresh. The network sections must match.
