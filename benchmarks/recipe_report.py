@@ -7,7 +7,9 @@ For each run folder given (e.g. every seed of a recipe on every track):
   machine was doing);
 * the first checkpoint whose greedy evaluation (the loop's own, seeds 1000+) finished every
   race: its step and wall minutes;
-* the best checkpoint (``checkpoints/best``) and the final one, each raced ``--races`` times
+* the best checkpoint (``checkpoints/best``; in a run with ``run.end_average``, whose pointer
+  names the mean of its last checkpoints, the best evaluated checkpoint the pointer named
+  before) and the final one, each raced ``--races`` times
   from seeds 0-9 (the paper's protocol; no choice ever saw these seeds): races finished and
   mean race time, and how far the final is from the best (``final/best - 1`` of the race time);
 * the first checkpoint that finishes all ``--races`` races from seeds 0-9 (each checkpoint
@@ -49,6 +51,7 @@ from kartrl.machine import threads_used, use_threads
 from kartrl.runs import RunError, RunStore, load_checkpoint
 from kartrl.runs.compare import RunMetrics, run_metrics
 from kartrl.runs.summary import tail_average
+from kartrl.train.validation import best_row
 
 
 def _minutes(step: float | None, speed: float | None) -> float | None:
@@ -161,6 +164,17 @@ def race_steps(store: RunStore, track: str, races: int, steps: tuple[int, int], 
     return {"from_step": first, "to_step": last, **race_each(paths, track, races, known)}
 
 
+def best_evaluated(store: RunStore) -> Path | None:
+    """The checkpoint whose loop evaluation ranks highest: ``checkpoints/best``, or where that
+    names a run's end model (``run.end_average``, not a ``step_*`` file) the best row's."""
+    best = store.best_checkpoint()
+    if best is None or best.name.startswith("step_"):
+        return best
+    r = store.config.run
+    row = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)
+    return store.checkpoint_path(int(row["step"])) if row is not None else None
+
+
 def report(
     folder: Path,
     races: int,
@@ -190,7 +204,7 @@ def report(
         "clean_races": cfg.run.eval_episodes,
     }
     known: dict = {}  # checkpoint file name -> its races, so that none is raced twice
-    best, final = store.best_checkpoint(), store.latest_checkpoint()
+    best, final = best_evaluated(store), store.latest_checkpoint()
     out["best"] = race_once(best, cfg.env.track, races, known) if best else None
     out["final"] = race_once(final, cfg.env.track, races, known) if final else None
     b, f = out["best"], out["final"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from run_files import load_benchmark
 
 from kartrl.config import build_config
 from kartrl.envs.factory import make_env_factory
@@ -43,7 +44,10 @@ def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(tmp_pat
     said = [m for m in progress.messages if "mean_last_2.h5" in m]
     assert len(said) == 1 and "step_00000200.h5 to step_00000300.h5" in said[0]
     assert "/2 finished" in said[0]
-    assert RunStore.open(tmp_path / "b").best_checkpoint().name.startswith("step_")
+    best_evaluated = RunStore.open(tmp_path / "b").best_checkpoint()
+    assert best_evaluated.name.startswith("step_")
+    # recipe_report's "best" stays the best evaluated checkpoint, the same as without the mean
+    assert load_benchmark("recipe_report").best_evaluated(store).name == best_evaluated.name
 
 
 def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tmp_path):
