@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from run_files import load_benchmark
+from typer.testing import CliRunner
 
+from kartrl.cli import app
 from kartrl.config import build_config
 from kartrl.envs.factory import make_env_factory
+from kartrl.evaluate.agents import drqn_checkpoint
 from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
 from kartrl.runs.summary import race_checkpoint
 from kartrl.train import train
+
+runner = CliRunner()
 
 
 def tiny(total: int, *extra: str):
@@ -84,3 +91,20 @@ def test_end_average_must_fit_the_checkpoints_a_run_writes():
         tiny(300, "run.end_average=4")
     with pytest.raises(ValueError, match="end_average"):
         tiny(300, "run.end_average=-1")
+
+
+def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "200",
+                                 "--checkpoint-every", "100", "--run-dir", "runs/t",
+                                 "--set", "run.eval_episodes=1",
+                                 "--set", "run.end_average=2"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    said = " ".join(result.output.split())
+    assert "the run's model: mean_last_2.h5, the mean of its last 2 checkpoints" in said
+    assert "best by its greedy evaluations" not in said
+    result = runner.invoke(app, ["race", "--agent", "drqn", "--checkpoint", "latest-run",
+                                 "--episodes", "1", "--json"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    source, _ = drqn_checkpoint("farm", "latest-run")
+    assert Path(source).name == "mean_last_2.h5"

@@ -185,8 +185,11 @@ def train(
         say(f"continue it: kartrl train --resume {folder}")
     best = store.best_checkpoint()
     target = f"{folder}/checkpoints/best" if best is not None else str(folder)
-    if best is not None:
+    if best is not None and best.name.startswith("step_"):
         console.print(f"best by its greedy evaluations: {best.name}")
+    elif best is not None:  # run.end_average: the mean of the last checkpoints
+        console.print(f"the run's model: {best.name}, the mean of its last "
+                      f"{start.cfg.run.end_average} checkpoints (run.end_average)")  # fmt: skip
     if env_kind(start.cfg.env.kind).tracks:
         say(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
     else:
