@@ -166,9 +166,9 @@ def race_steps(store: RunStore, track: str, races: int, steps: tuple[int, int], 
 
 def best_evaluated(store: RunStore) -> Path | None:
     """The checkpoint whose loop evaluation ranks highest: ``checkpoints/best``, or where that
-    names a run's end model (``run.end_average``, not a ``step_*`` file) the best row's."""
+    names a run's end model (``run.end_average``, not one of its checkpoints) the best row's."""
     best = store.best_checkpoint()
-    if best is None or best.name.startswith("step_"):
+    if best is None or best in store.checkpoints():
         return best
     r = store.config.run
     row = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)

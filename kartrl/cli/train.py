@@ -185,7 +185,7 @@ def train(
         say(f"continue it: kartrl train --resume {folder}")
     best = store.best_checkpoint()
     target = f"{folder}/checkpoints/best" if best is not None else str(folder)
-    if best is not None and best.name.startswith("step_"):
+    if best is not None and best in store.checkpoints():
         console.print(f"best by its greedy evaluations: {best.name}")
     elif best is not None:  # run.end_average: the mean of the last checkpoints
         console.print(f"the run's model: {best.name}, the mean of its last "

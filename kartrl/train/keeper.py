@@ -26,7 +26,10 @@ from kartrl.train.learner import Learner
 from kartrl.train.validation import best_row, greedy_evaluation, rank
 from kartrl.train.warm_start import load_warm_start
 
-__all__ = ["RunKeeper", "TrainResult", "discrete_actions", "seed_everything"]
+__all__ = ["END_MODEL", "RunKeeper", "TrainResult", "discrete_actions", "seed_everything"]
+
+END_MODEL = "mean_last_{}.h5"
+"""The file name of a run's end model, the mean of its last K checkpoints (``run.end_average``)."""
 
 
 @dataclass
@@ -100,7 +103,7 @@ class RunKeeper:
                 notes.append("no checkpoint yet: starting again from step 0")
             self.run.truncate_after(point.step)
             self.run.remove_temporaries()
-            for stale in self.run.checkpoint_dir.glob("mean_last_*.h5"):
+            for stale in self.run.checkpoint_dir.glob(END_MODEL.format("*")):
                 stale.unlink()  # the end model of a run that now trains on (see end())
             self.best = best_row(self.run.read_table("evaluations"), r.eval_episodes,
                                  r.eval_seed, point.step)  # fmt: skip
@@ -136,10 +139,7 @@ class RunKeeper:
             return None
         row = None
         if evaluate and r.eval_episodes > 0:
-            if self.eval_env is None:
-                self.eval_env = self.env_factory()
-            row = greedy_evaluation(learner.policy, self.eval_env, r.eval_episodes, r.eval_seed,
-                                    step)  # fmt: skip
+            row = self._race(learner.policy, step)
             self.report.evaluation(row)
             self.report.message(
                 f"evaluation at step {step:,}: {r.eval_episodes - row['dnf']}/{r.eval_episodes} "
@@ -172,23 +172,28 @@ class RunKeeper:
         and point ``checkpoints/best`` at it; returns it (``None`` when off or without a run).
         A resume that trains on removes the file and names the best evaluated checkpoint again
         (:meth:`begin`) until its own end."""
-        k, r = self.cfg.run.end_average, self.cfg.run
-        if self.run is None or k == 0:
+        r = self.cfg.run
+        if self.run is None or r.end_average == 0:
             return None
-        kept = self.run.checkpoints()[-k:]
-        path = average_checkpoints(kept, self.run.checkpoint_dir / f"mean_last_{k}.h5")
+        kept = self.run.checkpoints()[-r.end_average :]
+        path = average_checkpoints(kept, self.run.checkpoint_dir / END_MODEL.format(r.end_average))
         what = f"the mean of {len(kept)} checkpoints, {kept[0].name} to {kept[-1].name}"
         if r.eval_episodes > 0:
-            if self.eval_env is None:
-                self.eval_env = self.env_factory()
             mean = load_checkpoint(path, device=learner.device)
-            row = greedy_evaluation(mean.model, self.eval_env, r.eval_episodes, r.eval_seed,
-                                    mean.step)  # fmt: skip
+            row = self._race(mean.model, mean.step)
             what += (f": {r.eval_episodes - row['dnf']}/{r.eval_episodes} finished, "
                      f"mean reward {row['reward_mean']:.1f}")  # fmt: skip
         self.run.set_best(path)
         self.report.message(f"the run's model ({path.name}, checkpoints/best): {what}")
         return path
+
+    def _race(self, model, step: int) -> dict[str, Any]:
+        """The loop's greedy evaluation of ``model`` (an ``evaluations`` row for ``step``), on
+        the evaluation env, made on first use."""
+        if self.eval_env is None:
+            self.eval_env = self.env_factory()
+        r = self.cfg.run
+        return greedy_evaluation(model, self.eval_env, r.eval_episodes, r.eval_seed, step)
 
     def saved_at(self, step: int) -> bool:
         """Whether the last checkpoint written is of ``step``."""
