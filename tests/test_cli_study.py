@@ -85,7 +85,7 @@ def test_sweep_stopped_then_resumed_through_the_cli(swept):
         assert f"{name}: finished (200 steps)" in out
     assert f"{dueling0}: resumed" not in out and f"{dueling1}: resumed" not in out
     assert "4 runs: 2 started, 2 pending; 2 complete" in out
-    assert f"go on: kartrl sweep {folder}" in out
+    assert f"go on: kartrl sweep {folder} --parallel 2 (" in out  # K is not in the plan
     assert between == ["complete", "complete", "partial", "empty"]
 
     assert second.exit_code == 0, second.output

@@ -104,7 +104,8 @@ def sweep(
     summary = ", ".join(f"{n} {action}" for action, n in counts.items())
     console.print(f"{len(result.runs)} runs: {summary}; {done} complete", highlight=False)
     if result.stopped or not result.complete:
-        say(f"go on: kartrl sweep {folder} (the same options, or none)")
+        at_a_time = f" --parallel {parallel}" if parallel > 1 else ""  # not in the plan
+        say(f"go on: kartrl sweep {folder}{at_a_time} (the plan's options may be left out)")
     if done:
         say(f"compare the arms: kartrl runs compare {folder}")
     if result.failed:
