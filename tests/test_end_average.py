@@ -93,6 +93,16 @@ def test_end_average_must_fit_the_checkpoints_a_run_writes():
         tiny(300, "run.end_average=-1")
 
 
+def test_a_run_that_ends_between_checkpoints_averages_its_last_one_too(tmp_path):
+    cfg = tiny(250, "run.end_average=3")  # checkpoints at 100, 200 and the end, 250
+    with pytest.raises(ValueError, match=r"writes \(3: one each"):
+        tiny(250, "run.end_average=4")
+    train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "r", cfg))
+    store = RunStore.open(tmp_path / "r")
+    assert [p.name for p in store.checkpoints()] == [f"step_{s:08d}.h5" for s in (100, 200, 250)]
+    assert store.best_checkpoint() == store.checkpoint_dir / "mean_last_3.h5"
+
+
 def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "200",

@@ -373,11 +373,12 @@ class Config(SectionedConfig):
                 "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
             )
         run = self.run
-        written = max(1, run.total_steps // run.checkpoint_every) if run.checkpoint_every else 1
+        every = run.checkpoint_every or run.total_steps  # and one at the end: ceil(total/every)
+        written = max(1, -(-run.total_steps // every)) if every else 1
         if run.end_average > written:
             raise ValueError(
                 f"run.end_average={run.end_average} averages more checkpoints than the run "
-                f"writes ({written}: run.total_steps / run.checkpoint_every)"
+                f"writes ({written}: one each run.checkpoint_every steps and one at the end)"
             )
         streams = self.run.num_envs * max(1, self.run.actors)
         if r.capacity < 2 * r.seq_len * streams:
