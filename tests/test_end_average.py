@@ -85,22 +85,25 @@ def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tm
     assert_same_network(load_checkpoint(store.best_checkpoint()), load_checkpoint(expected))
 
 
-def test_end_average_must_fit_the_checkpoints_a_run_writes():
-    assert tiny(300, "run.end_average=3").run.end_average == 3
-    with pytest.raises(ValueError, match="more checkpoints than the run writes"):
-        tiny(300, "run.end_average=4")
+def test_a_run_with_fewer_checkpoints_than_k_averages_them_all_and_with_one_none(tmp_path):
     with pytest.raises(ValueError, match="end_average"):
         tiny(300, "run.end_average=-1")
-
-
-def test_a_run_that_ends_between_checkpoints_averages_its_last_one_too(tmp_path):
-    cfg = tiny(250, "run.end_average=3")  # checkpoints at 100, 200 and the end, 250
-    with pytest.raises(ValueError, match=r"writes \(3: one each"):
-        tiny(250, "run.end_average=4")
+    cfg = tiny(250, "run.end_average=5")  # checkpoints at 100, 200 and the end, 250
     train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "r", cfg))
     store = RunStore.open(tmp_path / "r")
     assert [p.name for p in store.checkpoints()] == [f"step_{s:08d}.h5" for s in (100, 200, 250)]
     assert store.best_checkpoint() == store.checkpoint_dir / "mean_last_3.h5"
+    expected = average_checkpoints(store.checkpoints(), tmp_path / "expected.h5")
+    assert_same_network(load_checkpoint(store.best_checkpoint()), load_checkpoint(expected))
+
+    short = tiny(100, "run.end_average=4")  # one checkpoint: nothing to average
+    progress = RecordingProgress()
+    train(short, make_env_factory(short), run=RunStore.create(tmp_path / "s", short),
+          progress=progress)  # fmt: skip
+    store = RunStore.open(tmp_path / "s")
+    assert store.best_checkpoint().name == "step_00000100.h5"
+    assert not list(store.checkpoint_dir.glob("mean_last_*"))
+    assert "run.end_average=4: one checkpoint, no mean" in progress.messages
 
 
 def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path, monkeypatch):
@@ -111,7 +114,7 @@ def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path
                                  "--set", "run.end_average=2"])  # fmt: skip
     assert result.exit_code == 0, result.output
     said = " ".join(result.output.split())
-    assert "the run's model: mean_last_2.h5, the mean of its last 2 checkpoints" in said
+    assert "the run's model: mean_last_2.h5, the mean of its last checkpoints" in said
     assert "best by its greedy evaluations" not in said
     result = runner.invoke(app, ["race", "--agent", "drqn", "--checkpoint", "latest-run",
                                  "--episodes", "1", "--json"])  # fmt: skip

@@ -188,8 +188,8 @@ def train(
     if best is not None and best in store.checkpoints():
         console.print(f"best by its greedy evaluations: {best.name}")
     elif best is not None:  # run.end_average: the mean of the last checkpoints
-        console.print(f"the run's model: {best.name}, the mean of its last "
-                      f"{start.cfg.run.end_average} checkpoints (run.end_average)")  # fmt: skip
+        console.print(f"the run's model: {best.name}, the mean of its last checkpoints "
+                      f"(run.end_average={start.cfg.run.end_average})")  # fmt: skip
     if env_kind(start.cfg.env.kind).tracks:
         say(f"race it: kartrl race --track {start.cfg.env.track} --checkpoint {target}")
     else:

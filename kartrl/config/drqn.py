@@ -274,8 +274,9 @@ class RunConfig:
             checkpoint (see :mod:`kartrl.train.validation`).
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         end_average: at the end of a run (``total_steps`` reached, not on a stop), write
-            ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks,
-            and point ``checkpoints/best`` at it, so ``kartrl race`` and any command given
+            ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks
+            (of all, in a run that wrote fewer than ``K``; none with one), and point
+            ``checkpoints/best`` at it, so ``kartrl race`` and any command given
             ``latest-run`` or ``RUN/checkpoints/best`` take it (``0``: off; ``best`` stays the
             best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
         init_from: a checkpoint file whose online network starts this run (``""``: random
@@ -371,14 +372,6 @@ class Config(SectionedConfig):
             raise ValueError(
                 f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
                 "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
-            )
-        run = self.run
-        every = run.checkpoint_every or run.total_steps  # and one at the end: ceil(total/every)
-        written = max(1, -(-run.total_steps // every)) if every else 1
-        if run.end_average > written:
-            raise ValueError(
-                f"run.end_average={run.end_average} averages more checkpoints than the run "
-                f"writes ({written}: one each run.checkpoint_every steps and one at the end)"
             )
         streams = self.run.num_envs * max(1, self.run.actors)
         if r.capacity < 2 * r.seq_len * streams:

@@ -166,17 +166,22 @@ class RunKeeper:
         return path
 
     def end(self, learner: Learner) -> Path | None:
-        """With ``run.end_average = K``: write ``checkpoints/mean_last_K.h5``, the mean of the
-        last ``K`` checkpoints' networks (:func:`kartrl.runs.average_checkpoints`), race it as
-        a checkpoint is raced (reported, not a row of the table: those are the checkpoints')
-        and point ``checkpoints/best`` at it; returns it (``None`` when off or without a run).
-        A resume that trains on removes the file and names the best evaluated checkpoint again
+        """With ``run.end_average = K``: write ``checkpoints/mean_last_N.h5``, the mean of the
+        last ``N = min(K, checkpoints written)`` checkpoints' networks
+        (:func:`kartrl.runs.average_checkpoints`), race it as a checkpoint is raced (reported,
+        not a row of the table: those are the checkpoints') and point ``checkpoints/best`` at
+        it; returns it. ``None`` when off, without a run, or when the run wrote one checkpoint
+        (a run cut short: nothing to average, and ``best`` stays the best evaluated one). A
+        resume that trains on removes the file and names the best evaluated checkpoint again
         (:meth:`begin`) until its own end."""
         r = self.cfg.run
         if self.run is None or r.end_average == 0:
             return None
         kept = self.run.checkpoints()[-r.end_average :]
-        path = average_checkpoints(kept, self.run.checkpoint_dir / END_MODEL.format(r.end_average))
+        if len(kept) < 2:
+            self.report.message(f"run.end_average={r.end_average}: one checkpoint, no mean")
+            return None
+        path = average_checkpoints(kept, self.run.checkpoint_dir / END_MODEL.format(len(kept)))
         what = f"the mean of {len(kept)} checkpoints, {kept[0].name} to {kept[-1].name}"
         if r.eval_episodes > 0:
             mean = load_checkpoint(path, device=learner.device)
