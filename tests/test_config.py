@@ -155,6 +155,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert mountain.learner.gamma == 0.97 and mountain.run.total_steps == 4_000_000
     assert (mountain.replay.seq_len, mountain.replay.burn_in, mountain.learner.n_step) == (16, 4, 5)
     assert mountain.model.frame_stack == 4
+    assert (mountain.learner.lr_end, mountain.run.end_average) == (1e-5, 4)
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
@@ -183,9 +184,11 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
-    "drqn-mountain.h5": ["env.track=mountain", "run.seed=1"],
+    # started before run.end_average existed; its mean of the last four was exported after the
+    # run (kartrl runs export --average 4), the file the option writes
+    "drqn-mountain.h5": ["env.track=mountain", "run.seed=4", "run.end_average=0"],
     # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
-    # steps and four stacked frames
+    # steps, four stacked frames, a step size falling to 1e-5 and the mean of the last four
     "drqn-fine-mountain.h5": [
         "env.track=mountain",
         "run.seed=2",
@@ -194,6 +197,8 @@ ONE_COMMAND_MODELS = {
         "learner.n_step=3",
         "run.total_steps=2400000",
         "model.frame_stack=1",
+        "learner.lr_end=5e-5",
+        "run.end_average=0",
     ],
     "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine"],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],

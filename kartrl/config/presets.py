@@ -9,13 +9,14 @@ Four presets exist:
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
 ``fast`` (default)
     The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
-    farm and raceway its driver stays to the end of the run, on mountain not yet): the ``cpu``
-    preset's network and departures at a 36x68 input (the convs still tile the frame and end in
-    the same 1x2 map, left and right apart), 8 envs stepped together with a replay ratio of 2,
-    the finish learnt as terminal, 800k env steps with the step size held at 2.5e-4 to 400k and
-    then falling to 5e-5. On the simulator's raceway and mountain it trains longer, with
-    gamma 0.97, and on mountain with sequences of 16, 5-step returns and the last four frames
-    as conv1's input (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    farm and raceway its driver stays to the end of the run, on mountain in its mean of the last
+    four checkpoints): the ``cpu`` preset's network and departures at a 36x68 input (the convs
+    still tile the frame and end in the same 1x2 map, left and right apart), 8 envs stepped
+    together with a replay ratio of 2, the finish learnt as terminal, 800k env steps with the
+    step size held at 2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and
+    mountain it trains longer, with gamma 0.97, and on mountain with sequences of 16, 5-step
+    returns and the last four frames as conv1's input, its step size falling to 1e-5, and the
+    mean of its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -154,6 +155,9 @@ TRACK_SETTINGS = {
         # 25 %. Nothing on the screen shows the kart's speed: with conv1 seeing the last four
         # frames (frame_stack 4) the last eight finished 86 % and 14 of 24 held (9 or 10 of
         # 10), against 7 of 24 with one frame; the finals 9, 9 and 7 of 10, against 6, 5 and 5.
+        # The finals still flipped: with the step size falling to 1e-5 (not 5e-5) and the mean
+        # of the last four checkpoints as the run's model, it finished 9 or 10 of 10 in 6 seeds
+        # of 6 (1.6M-2.4M and the mean as above: docs/training.md, "A lower final step size").
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
@@ -162,6 +166,8 @@ TRACK_SETTINGS = {
             "run.total_steps=4000000",
             "learner.lr_decay_start=1600000",
             "learner.lr_decay_steps=800000",
+            "learner.lr_end=1e-5",
+            "run.end_average=4",
         ),
     },
 }
