@@ -275,7 +275,7 @@ class RunConfig:
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         end_average: at the end of a run (``total_steps`` reached, not on a stop), write
             ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks
-            (of all, in a run that wrote fewer than ``K``; none with one), and point
+            (``mean_last_N.h5`` of all ``N`` in a run that wrote fewer; none with one), and point
             ``checkpoints/best`` at it, so ``kartrl race`` and any command given
             ``latest-run`` or ``RUN/checkpoints/best`` take it (``0``: off; ``best`` stays the
             best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.

@@ -158,7 +158,7 @@ TRACK_SETTINGS = {
         # 10), against 7 of 24 with one frame; the finals 9, 9 and 7 of 10, against 6, 5 and 5.
         # The finals still flipped: with the step size falling to 1e-5 (not 5e-5) and the mean
         # of the last four checkpoints as the run's model, it finished 9 or 10 of 10 in 6 seeds
-        # of 6 (1.6M-2.4M and the mean as above: docs/training.md, "A lower final step size").
+        # of 6 (docs/training.md, "Mountain: a step size falling to 1e-5, and the mean ...").
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
