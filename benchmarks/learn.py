@@ -4,8 +4,9 @@ Trains the default preset (``fast``, with its settings for the track; any preset
 ``--preset``, any field with ``--set``) on one track with kartrl's own training loop, and
 prints at the end: the episode and wall time of the first finished race, and the 10-race result
 (mean race time over finished races, DNFs, start jitter from seeds 0-9) of the best checkpoint
-by the training's own greedy evaluations (``checkpoints/best``, seeds 1000+, so the races here
-are not the data it was picked on) and of the final checkpoint.
+by the training's own greedy evaluations (seeds 1000+, so the races here are not the data it
+was picked on), of the final checkpoint and, in a run with ``run.end_average`` (mountain's
+default), of the mean of its last checkpoints, the run's model (``end_average``).
 
     python benchmarks/learn.py --track farm [--steps 400000] [--set learner.n_step=3 ...]
 
@@ -27,6 +28,7 @@ from kartrl.machine import threads_used
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
 from kartrl.train import train
+from kartrl.train.validation import best_evaluated
 
 
 class FirstFinish(Progress):
@@ -67,9 +69,12 @@ def main() -> None:
     wall = time.monotonic() - progress.started
     store = RunStore.open(run_dir)
     chosen = {"final": result.checkpoint}
-    best = store.best_checkpoint()
+    best = best_evaluated(store)
     if best is not None:
         chosen["best"] = best
+    model = store.best_checkpoint()  # with run.end_average (mountain): the mean, raced too
+    if model is not None and model != best:
+        chosen["end_average"] = model
     results = {}
     for name, path in chosen.items():
         summary = race(DRQNAgent.load(path), args.track, episodes=args.races)

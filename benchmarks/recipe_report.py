@@ -51,7 +51,7 @@ from kartrl.machine import threads_used, use_threads
 from kartrl.runs import RunError, RunStore, load_checkpoint
 from kartrl.runs.compare import RunMetrics, run_metrics
 from kartrl.runs.summary import tail_average
-from kartrl.train.validation import best_row
+from kartrl.train.validation import best_evaluated
 
 
 def _minutes(step: float | None, speed: float | None) -> float | None:
@@ -162,17 +162,6 @@ def race_steps(store: RunStore, track: str, races: int, steps: tuple[int, int], 
     first, last = steps
     paths = [p for p in store.checkpoints() if first <= checkpoint_step(p) <= last]
     return {"from_step": first, "to_step": last, **race_each(paths, track, races, known)}
-
-
-def best_evaluated(store: RunStore) -> Path | None:
-    """The checkpoint whose loop evaluation ranks highest: ``checkpoints/best``, or where that
-    names a run's end model (``run.end_average``, not one of its checkpoints) the best row's."""
-    best = store.best_checkpoint()
-    if best is None or best in store.checkpoints():
-        return best
-    r = store.config.run
-    row = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)
-    return store.checkpoint_path(int(row["step"])) if row is not None else None
 
 
 def report(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -17,6 +18,7 @@ from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
 from kartrl.runs.summary import race_checkpoint
 from kartrl.train import train
+from kartrl.train.validation import best_evaluated
 
 runner = CliRunner()
 
@@ -51,10 +53,10 @@ def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(tmp_pat
     said = [m for m in progress.messages if "mean_last_2.h5" in m]
     assert len(said) == 1 and "step_00000200.h5 to step_00000300.h5" in said[0]
     assert "/2 finished" in said[0]
-    best_evaluated = RunStore.open(tmp_path / "b").best_checkpoint()
-    assert best_evaluated.name.startswith("step_")
-    # recipe_report's "best" stays the best evaluated checkpoint, the same as without the mean
-    assert load_benchmark("recipe_report").best_evaluated(store).name == best_evaluated.name
+    plain_best = RunStore.open(tmp_path / "b").best_checkpoint()
+    assert plain_best.name.startswith("step_")
+    # the reports' "best" stays the best evaluated checkpoint, the same as without the mean
+    assert best_evaluated(store).name == plain_best.name
 
 
 def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tmp_path):
@@ -121,3 +123,17 @@ def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path
     assert result.exit_code == 0, result.output
     source, _ = drqn_checkpoint("farm", "latest-run")
     assert Path(source).name == "mean_last_2.h5"
+
+
+def test_learn_benchmark_races_the_mean_beside_best_and_final(tmp_path, monkeypatch, capsys):
+    learn = load_benchmark("learn")
+    monkeypatch.setattr("sys.argv", ["learn.py", "--preset", "tiny", "--steps", "300",
+                                     "--set", "run.checkpoint_every=100",
+                                     "--set", "run.eval_episodes=1", "--set", "run.end_average=2",
+                                     "--races", "1", "--run-dir", str(tmp_path / "r")])  # fmt: skip
+    learn.main()
+    report = json.loads(capsys.readouterr().out)
+    assert report["final"]["checkpoint"] == "step_00000300.h5"
+    assert report["best"]["checkpoint"].startswith("step_")  # the best evaluated checkpoint
+    assert report["end_average"]["checkpoint"] == "mean_last_2.h5"
+    assert all(report[k]["finished"] + report[k]["dnf"] == 1 for k in ("final", "best"))

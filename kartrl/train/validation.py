@@ -17,6 +17,7 @@ as one without; on resume the pointer is recomputed from the evaluation rows tha
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -26,7 +27,7 @@ from kartrl.evaluate.protocol import evaluation_row, run_episode
 from kartrl.model import DRQN
 from kartrl.train.policy import RecurrentPolicy
 
-__all__ = ["greedy_evaluation", "rank", "best_row", "is_loop_row"]
+__all__ = ["best_evaluated", "best_row", "greedy_evaluation", "is_loop_row", "rank"]
 
 
 def greedy_evaluation(model: DRQN, env: gym.Env, episodes: int, seed: int, step: int) -> dict:
@@ -68,3 +69,15 @@ def best_row(
         if best is None or rank(row) > rank(best):
             best = row
     return best
+
+
+def best_evaluated(store) -> Path | None:
+    """A run's checkpoint whose loop evaluation ranks highest (``store``: a
+    :class:`kartrl.runs.RunStore`): ``checkpoints/best``, or, where that names the run's end
+    model (``run.end_average``, not one of its checkpoints), the best row's checkpoint."""
+    best = store.best_checkpoint()
+    if best is None or best in store.checkpoints():
+        return best
+    r = store.config.run
+    row = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)
+    return store.checkpoint_path(int(row["step"])) if row is not None else None
