@@ -123,6 +123,12 @@ def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path
     assert result.exit_code == 0, result.output
     source, _ = drqn_checkpoint("farm", "latest-run")
     assert Path(source).name == "mean_last_2.h5"
+    shown = runner.invoke(app, ["runs", "show", "runs/t", "--json"])
+    assert shown.exit_code == 0, shown.output
+    info = json.loads(shown.output)  # the mean is the run's model, not its best checkpoint
+    assert info["model"] == "mean_last_2.h5"
+    assert info["best_checkpoint"] == best_evaluated(RunStore.open("runs/t")).name
+    assert info["best_checkpoint"].startswith("step_")
 
 
 def test_learn_benchmark_races_the_mean_beside_best_and_final(tmp_path, monkeypatch, capsys):

@@ -121,7 +121,8 @@ def runs_export(
         typer.Option(
             metavar="CHECKPOINT",
             show_default="the run's latest",
-            help="Which checkpoint file (RUN/checkpoints/best for the best evaluated one).",
+            help="Which checkpoint file (RUN/checkpoints/best for the run's model: its best "
+            "evaluated checkpoint, or with run.end_average the mean it ended with).",
         ),
     ] = None,
     average: Annotated[

@@ -27,6 +27,7 @@ from kartrl.runs.errors import RunError
 from kartrl.runs.h5safe import file_kind, members, open_kartrl_file, read_array
 from kartrl.runs.platforms import read_platforms
 from kartrl.runs.store import RunStore
+from kartrl.train.validation import best_evaluated
 
 
 def folders_below(folder: str | Path) -> list[Path]:
@@ -97,7 +98,8 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
     updates = store.read_table("updates")
     checkpoints = store.checkpoints()
     latest = store.latest_checkpoint()
-    best = store.best_checkpoint()
+    best = store.best_checkpoint()  # the run's model: the best evaluated, or its end model
+    evaluated = best_evaluated(store)
     snapshots = sorted(store.snapshot_dir.glob("replay_*.h5"))
     rewards = episodes["reward"]
     finished = episodes["finished"].astype(bool)
@@ -128,7 +130,8 @@ def summarize_run(path: str | Path, recent: int = 100) -> dict[str, Any]:
         "best_race_time": number(episodes["race_time"][finished].min()) if first else None,
         "checkpoints": [p.name for p in checkpoints],
         "latest_checkpoint": latest.name if latest else None,
-        "best_checkpoint": best.name if best else None,
+        "best_checkpoint": evaluated.name if evaluated else None,
+        "model": best.name if best else None,
         "replay_snapshot": snapshots[-1].name if snapshots else None,
         **_throughput(store.read_table("throughput"), cfg),
         "platforms": [describe_platform(p) for p in read_platforms(store.path)],
@@ -209,6 +212,7 @@ def summarize_supervised_run(path: str | Path) -> dict[str, Any]:
         "checkpoints": sorted(p.name for p in (root / "checkpoints").glob("round_*.h5")),
         "latest_checkpoint": model.name if kept is not None else None,
         "best_checkpoint": model.name if kept is not None else None,
+        "model": model.name if kept is not None else None,
         "kept_round": kept,
         "replay_snapshot": None,
         "config": cfg.to_dict(),

@@ -50,7 +50,7 @@ def rank(row: Mapping[str, Any]) -> tuple[float, float]:
 
 def is_loop_row(row: Mapping[str, Any], episodes: int, seed: int) -> bool:
     """Whether an ``evaluations`` row is one of the loop's own greedy evaluations (epsilon 0,
-    ``episodes`` races from ``seed``: the run's ``train.eval_episodes`` and ``train.eval_seed``)
+    ``episodes`` races from ``seed``: the run's ``run.eval_episodes`` and ``run.eval_seed``)
     rather than a ``kartrl eval`` row stored in the same table."""
     return row["epsilon"] == 0 and row["episodes"] == episodes and row["seed"] == seed
 
