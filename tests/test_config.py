@@ -159,6 +159,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
+    assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 0)  # its final
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
     assert mine.learner.gamma == 0.95 and mine.run.total_steps == 9
@@ -200,8 +201,10 @@ ONE_COMMAND_MODELS = {
         "learner.lr_end=5e-5",
         "run.end_average=0",
     ],
-    "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine"],
-    "drqn-raceway.h5": ["env.track=raceway", "run.seed=1"],
+    # trained before raceway's settings took a step size falling to 1e-5
+    "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine",
+                             "learner.lr_end=5e-5"],  # fmt: skip
+    "drqn-raceway.h5": ["env.track=raceway", "run.seed=5"],
 }
 
 

@@ -14,9 +14,9 @@ Four presets exist:
     still tile the frame and end in the same 1x2 map, left and right apart), 8 envs stepped
     together with a replay ratio of 2, the finish learnt as terminal, 800k env steps with the
     step size held at 2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and
-    mountain it trains longer, with gamma 0.97, and on mountain with sequences of 16, 5-step
-    returns and the last four frames as conv1's input, its step size falling to 1e-5, and the
-    mean of its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied
+    mountain it trains longer, with gamma 0.97 and the step size falling to 1e-5, and on
+    mountain with sequences of 16, 5-step returns and the last four frames as conv1's input,
+    and the mean of its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied
     under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
@@ -142,12 +142,15 @@ TRACK_SETTINGS = {
         # seed 0 (13 landmarks of 120 from 200k on). At gamma 0.9, 1.6M found one in every
         # seed, and none held to the final checkpoint: its races ended at the one hairpin,
         # where the expert brakes from 22 to 12 m/s. Gamma 0.97 (a horizon of about 4.4 s
-        # instead of 1.3 s) held the driver to the final checkpoint in 3 seeds of 3.
+        # instead of 1.3 s) held the driver to the final checkpoint in 3 seeds of 3. With the
+        # step size falling to 1e-5 (not 5e-5) the final was within 5 % of the run's best in 5
+        # seeds of 6, against 2 of 3 (docs/training.md, "Raceway: mountain's end does not ...").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",
             "learner.lr_decay_start=1200000",
             "learner.lr_decay_steps=400000",
+            "learner.lr_end=1e-5",
         ),
         # Mountain's bends need braking well before them: gamma 0.9 (a horizon of about 1.3 s)
         # found no driver there by 800k in any seed; gamma 0.97 finished training races in
