@@ -202,8 +202,12 @@ ONE_COMMAND_MODELS = {
         "run.end_average=0",
     ],
     # trained before raceway's settings took a step size falling to 1e-5
-    "drqn-fine-raceway.h5": ["env.track=raceway", "run.seed=2", "env.action_set=fine",
-                             "learner.lr_end=5e-5"],  # fmt: skip
+    "drqn-fine-raceway.h5": [
+        "env.track=raceway",
+        "run.seed=2",
+        "env.action_set=fine",
+        "learner.lr_end=5e-5",
+    ],
     "drqn-raceway.h5": ["env.track=raceway", "run.seed=5"],
 }
 
