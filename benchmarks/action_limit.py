@@ -30,11 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from kartrl.baselines import ExpertDriver
-from kartrl.envs.actions import action_set
-from kartrl.envs.kart import make_env
 from kartrl.evaluate.agents import scripted_agent
 from kartrl.evaluate.protocol import race
-from kartrl.visualize.frames import nearest_action
+from kartrl.visualize.frames import ExpertOnActions, nearest_action
 
 
 @dataclass(frozen=True)
@@ -53,7 +51,7 @@ class Setting:
                 f"braking {self.brake_margin:g}, {rounding}")  # fmt: skip
 
 
-class ExpertOnSet:
+class ExpertOnSet(ExpertOnActions):
     """A race agent: the expert with ``setting``, its controller rounded to ``actions``.
 
     It plans its bend speeds for the set's widest steering (half stick for the paper's five).
@@ -61,19 +59,11 @@ class ExpertOnSet:
     """
 
     def __init__(self, setting: Setting, actions: str = "paper", frame_skip: int = 4):
+        super().__init__(actions, frame_skip)
         self.setting = setting
-        self.actions = actions
-        self.vectors = action_set(actions)[1]
         self.max_stick = float(np.abs(self.vectors[:, 0]).max()) / 80.0
-        self.frame_skip = frame_skip
         self.name = f"expert on the {actions} actions"
-        self.expert: ExpertDriver | None = None
         self.carry = 0.0
-
-    def make_env(self, track: str, render_mode: str | None):
-        return make_env(track, obs_size=(32, 32), frame_skip=self.frame_skip,
-                        action_set=self.actions, start_jitter=True,
-                        render_mode=render_mode)  # fmt: skip
 
     def reset(self, env) -> None:
         sim, s = env.unwrapped, self.setting

@@ -25,8 +25,6 @@ from collections import defaultdict
 
 import numpy as np
 
-from kartrl.envs.actions import action_set
-from kartrl.envs.kart import make_env
 from kartrl.evaluate.protocol import race
 from kartrl.visualize.frames import ExpertOnActions
 
@@ -35,22 +33,10 @@ class ExploringExpert(ExpertOnActions):
     """A race agent: the rounded expert, each decision random with probability ``epsilon``."""
 
     def __init__(self, epsilon: float, seed: int = 0, actions: str = "paper", frame_skip: int = 4):
-        super().__init__(action_set(actions)[1])
+        super().__init__(actions, frame_skip)
         self.name = f"expert at epsilon {epsilon:g}"
         self.epsilon = float(epsilon)
-        self.actions = actions
-        self.frame_skip = frame_skip
         self.rng = np.random.default_rng(seed)
-
-    def make_env(self, track: str, render_mode: str | None):
-        return make_env(
-            track,
-            obs_size=(32, 32),
-            frame_skip=self.frame_skip,
-            action_set=self.actions,
-            start_jitter=True,
-            render_mode=render_mode,
-        )
 
     def act(self, obs, info) -> int:
         action = super().act(obs, info)

@@ -17,7 +17,7 @@ action_limit = load_benchmark("action_limit")
 def test_the_default_setting_is_the_rounded_expert():
     env = make_env("raceway", obs_size=(32, 32), frame_skip=4, action_set="paper")
     ours = action_limit.ExpertOnSet(action_limit.Setting())
-    theirs = ExpertOnActions(action_set("paper")[1])
+    theirs = ExpertOnActions("paper")
     obs, info = env.reset(seed=5)
     ours.reset(env)
     theirs.reset(env)

@@ -203,7 +203,7 @@ def test_the_wall_rule_leaves_a_clean_drive_alone():
     for wall_seconds in (0.0, 0.5):
         env = make_env("mountain", obs_size=(32, 32), frame_skip=4, action_set="paper",
                        wall_seconds=wall_seconds)  # fmt: skip
-        driver = ExpertOnActions(action_set("paper")[1])
+        driver = ExpertOnActions("paper")
         obs, info = env.reset(seed=3)
         driver.reset(env)
         steps = 0

@@ -18,6 +18,7 @@ from kartrl.baselines import ExpertDriver
 from kartrl.config import Config
 from kartrl.envs.actions import action_set
 from kartrl.envs.factory import make_env_factory
+from kartrl.envs.kart import make_env
 from kartrl.errors import KartrlError
 from kartrl.evaluate.protocol import run_episode
 from kartrl.runs import resolve_checkpoint
@@ -98,13 +99,21 @@ class Drive:
 
 class ExpertOnActions:
     """The expert (pure pursuit on the true pose, half stick), its controller rounded to the
-    nearest of the env's discrete actions: a driver of the race protocol."""
+    nearest of the discrete ``actions``: a driver of the race protocol, on a small screen it
+    does not read, ``frame_skip`` frames per decision."""
 
     name = "expert"
 
-    def __init__(self, vectors: np.ndarray):
-        self.vectors = vectors
+    def __init__(self, actions: str = "paper", frame_skip: int = 4):
+        self.actions = actions
+        self.vectors = action_set(actions)[1]
+        self.frame_skip = frame_skip
         self.expert: ExpertDriver | None = None
+
+    def make_env(self, track: str, render_mode: str | None):
+        return make_env(track, obs_size=(32, 32), frame_skip=self.frame_skip,
+                        action_set=self.actions, start_jitter=True,
+                        render_mode=render_mode)  # fmt: skip
 
     def reset(self, env) -> None:
         sim = env.unwrapped
@@ -133,7 +142,7 @@ def drive(model, cfg: Config, steps: int = 300, driver: str = "policy", seed: in
     if driver == "policy":
         agent = RecurrentPolicy(model, epsilon=0.0)
     else:
-        agent = ExpertOnActions(action_set(cfg.env.action_set)[1])
+        agent = ExpertOnActions(cfg.env.action_set)
     frames, actions, starts = [], [], []
 
     def keep(obs, action, reward, info) -> None:
