@@ -187,7 +187,7 @@ ONE_COMMAND_MODELS = {
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
     # started before run.end_average existed; its mean of the last four was exported after the
     # run (kartrl runs export --average 4), the file the option writes
-    "drqn-mountain.h5": ["env.track=mountain", "run.seed=4", "run.end_average=0"],
+    "drqn-mountain.h5": ["env.track=mountain", "run.seed=5", "run.end_average=0"],
     # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
     # steps, four stacked frames, a step size falling to 1e-5 and the mean of the last four
     "drqn-fine-mountain.h5": [

@@ -18,6 +18,7 @@ from kartrl.progress import RecordingProgress
 from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
 from kartrl.runs.summary import race_checkpoint
 from kartrl.train import train
+from kartrl.train.keeper import RunKeeper
 from kartrl.train.validation import best_evaluated
 
 runner = CliRunner()
@@ -106,6 +107,34 @@ def test_a_run_with_fewer_checkpoints_than_k_averages_them_all_and_with_one_none
     assert store.best_checkpoint().name == "step_00000100.h5"
     assert not list(store.checkpoint_dir.glob("mean_last_*"))
     assert "run.end_average=4: one checkpoint, no mean" in progress.messages
+
+
+@pytest.mark.parametrize(("mean_rate", "model"), [(0.5, "step_00000200.h5"),
+                                                   (1.0, "mean_last_2.h5")])  # fmt: skip
+def test_a_mean_that_finishes_fewer_evaluation_races_than_the_best_is_not_the_model(
+    tmp_path, monkeypatch, mean_rate, model
+):
+    # the loop's evaluations, made up: the checkpoints at 100, 200 and 300 finish half, all and
+    # half of their races, the mean (the fourth race) mean_rate of them
+    rates = iter([0.5, 1.0, 0.5, mean_rate])
+
+    def race(self, model, step):
+        return {**original(self, model, step), "finish_rate": (rate := next(rates)),
+                "dnf": round((1 - rate) * self.cfg.run.eval_episodes)}  # fmt: skip
+
+    original = RunKeeper._race
+    monkeypatch.setattr(RunKeeper, "_race", race)
+    cfg, progress = tiny(300, "run.end_average=2"), RecordingProgress()
+    train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "r", cfg), progress=progress)
+    store = RunStore.open(tmp_path / "r")
+    assert store.best_checkpoint().name == model
+    assert (store.checkpoint_dir / "mean_last_2.h5").exists()  # written either way
+    said = [m for m in progress.messages if "finished fewer than" in m]
+    if model.startswith("step_"):
+        assert len(said) == 1 and "mean_last_2.h5" in said[0] and "1/2 finished" in said[0]
+        assert "the run's model stays step_00000200.h5" in said[0] and "(2/2)" in said[0]
+    else:
+        assert not said
 
 
 def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path, monkeypatch):

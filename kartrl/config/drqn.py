@@ -278,7 +278,8 @@ class RunConfig:
             (``mean_last_N.h5`` of all ``N`` in a run that wrote fewer; none with one), and point
             ``checkpoints/best`` at it, so ``kartrl race`` and any command given
             ``latest-run`` or ``RUN/checkpoints/best`` take it (``0``: off; ``best`` stays the
-            best evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
+            best evaluated checkpoint), unless the mean finishes fewer evaluation races than
+            that checkpoint did. See :meth:`kartrl.train.keeper.RunKeeper.end`.
         init_from: a checkpoint file whose online network starts this run (``""``: random
             weights); the target network starts as its copy. Replay, optimiser, exploration
             schedule and counters start fresh. The network sections must match.

@@ -173,7 +173,12 @@ class RunKeeper:
         it; returns it. ``None`` when off, without a run, or when the run wrote one checkpoint
         (a run cut short: nothing to average, and ``best`` stays the best evaluated one). A
         resume that trains on removes the file and names the best evaluated checkpoint again
-        (:meth:`begin`) until its own end."""
+        (:meth:`begin`) until its own end.
+
+        A mean of networks that each drive can drive nowhere, so where its race finishes fewer
+        races than the best evaluated checkpoint's did, ``best`` stays at that checkpoint (the
+        file is still written, and said so); ``docs/training.md``, "The run's model: the mean,
+        unless its own evaluation finishes fewer races"."""
         r = self.cfg.run
         if self.run is None or r.end_average == 0:
             return None
@@ -188,6 +193,14 @@ class RunKeeper:
             row = self._race(mean.model, mean.step)
             what += (f": {r.eval_episodes - row['dnf']}/{r.eval_episodes} finished, "
                      f"mean reward {row['reward_mean']:.1f}")  # fmt: skip
+            if self.best is not None and row["finish_rate"] < self.best["finish_rate"]:
+                best = self.run.checkpoint_path(int(self.best["step"]))
+                self.report.message(
+                    f"{path.name} ({what}) finished fewer than {best.name} "
+                    f"({r.eval_episodes - self.best['dnf']}/{r.eval_episodes}): the run's model "
+                    f"stays {best.name}, the best evaluated checkpoint (checkpoints/best)"
+                )
+                return path
         self.run.set_best(path)
         self.report.message(f"the run's model ({path.name}, checkpoints/best): {what}")
         return path

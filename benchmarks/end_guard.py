@@ -1,0 +1,141 @@
+"""A guard for ``run.end_average``: should the run's model fall back when the mean's races fail?
+
+With ``run.end_average = K`` the loop ends by racing the mean of the last K checkpoints' weights
+on its evaluation seeds (1000+, ``run.eval_episodes`` races) and names it the run's model.
+A mean of checkpoints that each drive can itself drive nowhere (``docs/training.md``, "Farm:
+γ 0.97": every one of four finishes 10/10, their mean 0/10). This script asks which rule,
+judged only on the evaluation seeds the loop sees, picks the better model, and scores each
+rule's pick on seeds 0-9 (the figures a ``recipe_report.py --average K`` report raced, read from
+its JSON, so nothing is raced twice):
+
+* ``mean``: the mean, always (``run.end_average`` today);
+* ``mean|final``: the mean, or the final checkpoint when the mean finishes fewer evaluation
+  races than the final's own evaluation did;
+* ``mean|best``: the mean, or the best evaluated checkpoint when the mean finishes fewer
+  evaluation races than it;
+* ``best of all``: whichever ranks first on the evaluation seeds (races finished, then mean
+  reward), the mean counted as one more checkpoint.
+
+For each report run whose folder is still under ``--root`` it races the mean once from the
+run's ``run.eval_seed``, ``run.eval_episodes`` times, as the loop does; the final's and the
+best's evaluations are the loop's own rows of the run's ``evaluations`` table.
+
+    python benchmarks/end_guard.py benchmarks/results/*-recipe.json --root /work/runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from kartrl.evaluate.agents import DRQNAgent
+from kartrl.evaluate.protocol import race
+from kartrl.machine import use_threads
+from kartrl.runs import RunStore
+from kartrl.runs.summary import tail_average
+from kartrl.train.validation import best_row, is_loop_row
+
+sys.path.insert(0, str(Path(__file__).parent))
+from recipe_report import holds  # noqa: E402
+
+RULES = ("mean", "mean|final", "mean|best", "best of all")
+
+
+def loop_rows(store: RunStore) -> list[dict]:
+    """The loop's own evaluation rows of a run, oldest first."""
+    r = store.config.run
+    table = store.read_table("evaluations")
+    rows = [{k: v[i] for k, v in table.items()} for i in range(len(table["step"]))]
+    return [row for row in rows if is_loop_row(row, r.eval_episodes, r.eval_seed)]
+
+
+def mean_evaluation(folder: Path, last: int) -> dict:
+    """The mean of the run's last ``last`` checkpoints raced as the loop races a checkpoint:
+    races finished of ``run.eval_episodes`` from ``run.eval_seed``, and the mean reward."""
+    store = RunStore.open(folder)
+    r = store.config.run
+    with tempfile.TemporaryDirectory(prefix="kartrl-guard-") as tmp:
+        mean, _ = tail_average(folder, last, Path(tmp) / "mean.h5")
+        summary = race(DRQNAgent.load(mean), store.config.env.track, r.eval_episodes, r.eval_seed)
+    return {"finished": len(summary.finished_times), "races": r.eval_episodes,
+            "reward": float(sum(x.reward for x in summary.races) / r.eval_episodes)}  # fmt: skip
+
+
+def choose(mean: dict, final: dict, best: dict) -> dict[str, str]:
+    """Each rule's pick (``tail_average``, ``final`` or ``best``) from the evaluation figures
+    (``finished`` and ``reward`` of the mean, the final and the best evaluated checkpoint)."""
+    best_all = "tail_average" if (mean["finished"], mean["reward"]) > (
+        best["finished"], best["reward"]) else "best"  # fmt: skip
+    return {
+        "mean": "tail_average",
+        "mean|final": "final" if mean["finished"] < final["finished"] else "tail_average",
+        "mean|best": "best" if mean["finished"] < best["finished"] else "tail_average",
+        "best of all": best_all,
+    }
+
+
+def study(reports: list[Path], root: Path, last: int) -> list[dict]:
+    """One dict per run found: its name, the evaluation figures and each rule's pick with the
+    pick's seeds-0-9 figures from the report."""
+    out, seen = [], set()
+    for path in reports:
+        rows = json.loads(path.read_text())
+        for row in rows if isinstance(rows, list) else []:
+            if not isinstance(row, dict) or not row.get("tail_average"):
+                continue
+            folder = root / row["run"]
+            if row["run"] in seen or not (folder / "checkpoints").is_dir():
+                continue
+            seen.add(row["run"])
+            store = RunStore.open(folder)
+            evals = loop_rows(store)
+            r = store.config.run
+            final = {"finished": round(evals[-1]["finish_rate"] * r.eval_episodes),
+                     "reward": float(evals[-1]["reward_mean"])}  # fmt: skip
+            b = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)
+            best = {"finished": round(b["finish_rate"] * r.eval_episodes),
+                    "reward": float(b["reward_mean"])}  # fmt: skip
+            mean = mean_evaluation(folder, last)
+            picks = choose(mean, final, best)
+            out.append({
+                "report": path.stem, "run": row["run"], "track": row["track"],
+                "evaluation": {"mean": mean, "final": final, "best": best},
+                "picks": {rule: {"model": m, "finished": row[m]["finished"],
+                                 "mean_race_time": row[m]["mean_race_time"]}
+                          for rule, m in picks.items()},
+            })  # fmt: skip
+            print(f"{row['run']}: mean {mean['finished']}/{mean['races']} (reward "
+                  f"{mean['reward']:.1f}), final "
+                  f"{final['finished']}, best {best['finished']} on the evaluation seeds; "
+                  + ", ".join(f"{k} -> {v['model']} {v['finished']}/10"
+                              for k, v in out[-1]["picks"].items()), flush=True)  # fmt: skip
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("reports", nargs="+", type=Path, help="recipe_report.py JSON files")
+    parser.add_argument("--root", type=Path, default=Path("."), help="where the run folders are")
+    parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean (K)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", type=Path, default=None, help="write every figure here")
+    args = parser.parse_args()
+    use_threads(args.threads)
+    runs = study(args.reports, args.root, args.last)
+    print(f"\n{len(runs)} runs | rule | holds (9+ of 10, seeds 0-9) | races finished | fell back")
+    for rule in RULES:
+        picks = [run["picks"][rule] for run in runs]
+        held = sum(holds(p, 10) for p in picks)
+        back = sum(p["model"] != "tail_average" for p in picks)
+        print(
+            f"{rule:>12} | {held} | {sum(p['finished'] for p in picks)}/{10 * len(runs)} | {back}"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(runs, indent=1))
+
+
+if __name__ == "__main__":
+    main()
