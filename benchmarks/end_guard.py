@@ -8,17 +8,18 @@ judged only on the evaluation seeds the loop sees, picks the better model, and s
 rule's pick on seeds 0-9 (the figures a ``recipe_report.py --average K`` report raced, read from
 its JSON, so nothing is raced twice):
 
-* ``mean``: the mean, always (``run.end_average`` today);
+* ``mean``: the mean, always (``run.end_average`` before this study);
 * ``mean|final``: the mean, or the final checkpoint when the mean finishes fewer evaluation
   races than the final's own evaluation did;
 * ``mean|best``: the mean, or the best evaluated checkpoint when the mean finishes fewer
-  evaluation races than it;
+  evaluation races than it (what :meth:`kartrl.train.keeper.RunKeeper.end` does since);
 * ``best of all``: whichever ranks first on the evaluation seeds (races finished, then mean
   reward), the mean counted as one more checkpoint.
 
-For each report run whose folder is still under ``--root`` it races the mean once from the
-run's ``run.eval_seed``, ``run.eval_episodes`` times, as the loop does; the final's and the
-best's evaluations are the loop's own rows of the run's ``evaluations`` table.
+The reports are those of ``--races 10`` (a model holds at 9 of 10). For each report run whose
+folder is still under ``--root`` it races the mean once from the run's ``run.eval_seed``,
+``run.eval_episodes`` times, as the loop does; the final's and the best's evaluations are the
+loop's own rows of the run's ``evaluations`` table.
 
     python benchmarks/end_guard.py benchmarks/results/*-recipe.json --root /work/runs
 """

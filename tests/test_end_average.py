@@ -172,3 +172,36 @@ def test_learn_benchmark_races_the_mean_beside_best_and_final(tmp_path, monkeypa
     assert report["best"]["checkpoint"].startswith("step_")  # the best evaluated checkpoint
     assert report["end_average"]["checkpoint"] == "mean_last_2.h5"
     assert all(report[k]["finished"] + report[k]["dnf"] == 1 for k in ("final", "best"))
+
+
+def test_end_guard_races_the_mean_as_the_loop_does_and_scores_each_rule(tmp_path):
+    end_guard = load_benchmark("end_guard")
+    cfg, progress = tiny(300, "run.end_average=2"), RecordingProgress()
+    train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "runs" / "r", cfg),
+          progress=progress)  # fmt: skip
+    model = lambda step, finished: {"step": step, "finished": finished,  # noqa: E731
+                                    "mean_race_time": 90.0 if finished else None}  # fmt: skip
+    report = tmp_path / "x-recipe.json"
+    report.write_text(json.dumps([
+        {"run": "r", "track": "farm", "seed": 0, "best": model(200, 10), "final": model(300, 3),
+         "tail_average": model(300, 7)},
+        {"run": "gone", "track": "farm", "seed": 1, "best": model(200, 10),
+         "final": model(300, 10), "tail_average": model(300, 10)},  # no folder: left out
+    ]))  # fmt: skip
+    (run,) = end_guard.study([report], tmp_path / "runs", last=2)
+    mean = run["evaluation"]["mean"]
+    # the same races as the loop's own evaluation of the mean at the run's end
+    said = " ".join(m for m in progress.messages if "mean_last_2.h5" in m)
+    assert mean["races"] == 2 and f"{mean['finished']}/2 finished, mean reward " \
+        f"{mean['reward']:.1f}" in said  # fmt: skip
+    assert run["picks"]["mean"] == {"model": "tail_average", "finished": 7, "mean_race_time": 90.0}
+
+    fewer, more = {"finished": 3, "reward": 9.0}, {"finished": 5, "reward": 1.0}
+    assert end_guard.choose(fewer, more, more) == {
+        "mean": "tail_average", "mean|final": "final", "mean|best": "best",
+        "best of all": "best"}  # fmt: skip
+    same = {"finished": 5, "reward": 2.0}  # as many races, a higher reward: only ranks differ
+    assert end_guard.choose(same, fewer, more)["best of all"] == "tail_average"
+    assert end_guard.choose(more, fewer, same) == {  # the mean holds its races: kept but by rank
+        "mean": "tail_average", "mean|final": "tail_average", "mean|best": "tail_average",
+        "best of all": "best"}  # fmt: skip
