@@ -17,9 +17,9 @@ its JSON, so nothing is raced twice):
   reward), the mean counted as one more checkpoint.
 
 The reports are those of ``--races 10`` (a model holds at 9 of 10). For each report run whose
-folder is still under ``--root`` it races the mean once from the run's ``run.eval_seed``,
-``run.eval_episodes`` times, as the loop does; the final's and the best's evaluations are the
-loop's own rows of the run's ``evaluations`` table.
+folder is still under ``--root`` it races the mean once with the loop's own evaluation, from the
+run's ``run.eval_seed``, ``run.eval_episodes`` times; the final's and the best's evaluations are
+the loop's own rows of the run's ``evaluations`` table.
 
     python benchmarks/end_guard.py benchmarks/results/*-recipe.json --root /work/runs
 """
@@ -32,12 +32,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from kartrl.evaluate.agents import DRQNAgent
-from kartrl.evaluate.protocol import race
+from kartrl.envs.factory import make_env_factory
 from kartrl.machine import use_threads
-from kartrl.runs import RunStore
+from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.summary import tail_average
-from kartrl.train.validation import best_row, is_loop_row
+from kartrl.train.validation import greedy_evaluation, is_loop_row, rank
 
 sys.path.insert(0, str(Path(__file__).parent))
 from recipe_report import holds  # noqa: E402
@@ -53,16 +52,28 @@ def loop_rows(store: RunStore) -> list[dict]:
     return [row for row in rows if is_loop_row(row, r.eval_episodes, r.eval_seed)]
 
 
+def figures(row: dict) -> dict:
+    """An evaluation row's races finished (of ``races``) and mean reward."""
+    races = int(row["episodes"])
+    return {"finished": races - int(row["dnf"]), "races": races,
+            "reward": float(row["reward_mean"])}  # fmt: skip
+
+
 def mean_evaluation(folder: Path, last: int) -> dict:
-    """The mean of the run's last ``last`` checkpoints raced as the loop races a checkpoint:
-    races finished of ``run.eval_episodes`` from ``run.eval_seed``, and the mean reward."""
+    """The mean of the run's last ``last`` checkpoints raced by the loop's own evaluation
+    (:func:`kartrl.train.validation.greedy_evaluation` on the run's env, ``run.eval_episodes``
+    races from ``run.eval_seed``): its :func:`figures`."""
     store = RunStore.open(folder)
-    r = store.config.run
-    with tempfile.TemporaryDirectory(prefix="kartrl-guard-") as tmp:
-        mean, _ = tail_average(folder, last, Path(tmp) / "mean.h5")
-        summary = race(DRQNAgent.load(mean), store.config.env.track, r.eval_episodes, r.eval_seed)
-    return {"finished": len(summary.finished_times), "races": r.eval_episodes,
-            "reward": float(sum(x.reward for x in summary.races) / r.eval_episodes)}  # fmt: skip
+    cfg = store.config
+    env = make_env_factory(cfg)()
+    try:
+        with tempfile.TemporaryDirectory(prefix="kartrl-guard-") as tmp:
+            mean, _ = tail_average(folder, last, Path(tmp) / "mean.h5")
+            model = load_checkpoint(mean).model
+        row = greedy_evaluation(model, env, cfg.run.eval_episodes, cfg.run.eval_seed, 0)
+    finally:
+        env.close()
+    return figures(row)
 
 
 def choose(mean: dict, final: dict, best: dict) -> dict[str, str]:
@@ -91,14 +102,8 @@ def study(reports: list[Path], root: Path, last: int) -> list[dict]:
             if row["run"] in seen or not (folder / "checkpoints").is_dir():
                 continue
             seen.add(row["run"])
-            store = RunStore.open(folder)
-            evals = loop_rows(store)
-            r = store.config.run
-            final = {"finished": round(evals[-1]["finish_rate"] * r.eval_episodes),
-                     "reward": float(evals[-1]["reward_mean"])}  # fmt: skip
-            b = best_row(store.read_table("evaluations"), r.eval_episodes, r.eval_seed)
-            best = {"finished": round(b["finish_rate"] * r.eval_episodes),
-                    "reward": float(b["reward_mean"])}  # fmt: skip
+            evals = loop_rows(RunStore.open(folder))
+            final, best = figures(evals[-1]), figures(max(evals, key=rank))  # best_row's choice
             mean = mean_evaluation(folder, last)
             picks = choose(mean, final, best)
             out.append({
