@@ -9,11 +9,12 @@ Four presets exist:
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
 ``fast`` (default)
     The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
-    farm and raceway its driver stays to the end of the run, on mountain in its mean of the last
-    four checkpoints): the ``cpu`` preset's network and departures at a 36x68 input (the convs
-    still tile the frame and end in the same 1x2 map, left and right apart), 8 envs stepped
-    together with a replay ratio of 2, the finish learnt as terminal, 800k env steps with the
-    step size held at 2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and
+    farm its driver stays to the end of the run, on raceway in 6 seeds of 9, on mountain in its
+    mean of the last four checkpoints): the ``cpu`` preset's network and departures at a 36x68
+    input (the convs still tile the frame and end in the same 1x2 map, left and right apart), 8
+    envs stepped together with a replay ratio of 2, the finish learnt as terminal, 800k env
+    steps with the step size held at 2.5e-4 to 400k and then falling to 5e-5. On the
+    simulator's raceway and
     mountain it trains longer, with gamma 0.97 and the step size falling to 1e-5, and on
     mountain with sequences of 16, 5-step returns and the last four frames as conv1's input,
     and the mean of its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied
@@ -145,6 +146,8 @@ TRACK_SETTINGS = {
         # instead of 1.3 s) held the driver to the final checkpoint in 3 seeds of 3. With the
         # step size falling to 1e-5 (not 5e-5) the final was within 5 % of the run's best in 5
         # seeds of 6, against 2 of 3 (docs/training.md, "Raceway: mountain's end does not ...").
+        # Three fresh seeds then held in none of 3: finals 0, 8 and 1 of 10, seed 6 without a
+        # driver in 1.6M (docs/training.md, "Raceway on fresh seeds 6-8").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",
