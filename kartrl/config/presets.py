@@ -14,11 +14,10 @@ Four presets exist:
     input (the convs still tile the frame and end in the same 1x2 map, left and right apart), 8
     envs stepped together with a replay ratio of 2, the finish learnt as terminal, 800k env
     steps with the step size held at 2.5e-4 to 400k and then falling to 5e-5. On the
-    simulator's raceway and
-    mountain it trains longer, with gamma 0.97 and the step size falling to 1e-5, and on
-    mountain with sequences of 16, 5-step returns and the last four frames as conv1's input,
-    and the mean of its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied
-    under any ``--set``).
+    simulator's raceway and mountain it trains longer, with gamma 0.97 and the step size
+    falling to 1e-5, and on mountain with sequences of 16, 5-step returns and the last four
+    frames as conv1's input, and the mean of its last four checkpoints as the run's model
+    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
