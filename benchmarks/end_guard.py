@@ -33,6 +33,7 @@ import tempfile
 from pathlib import Path
 
 from kartrl.envs.factory import make_env_factory
+from kartrl.evaluate.protocol import races_finished
 from kartrl.machine import use_threads
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.summary import tail_average
@@ -55,7 +56,7 @@ def loop_rows(store: RunStore) -> list[dict]:
 def figures(row: dict) -> dict:
     """An evaluation row's races finished (of ``races``) and mean reward."""
     races = int(row["episodes"])
-    return {"finished": races - int(row["dnf"]), "races": races,
+    return {"finished": races_finished(row), "races": races,
             "reward": float(row["reward_mean"])}  # fmt: skip
 
 

@@ -154,6 +154,7 @@ def runs_export(
         raise fail("give --checkpoint or --average, not both")
     with user_errors(), tempfile.TemporaryDirectory(prefix="kartrl-export-") as tmp:
         from kartrl.evaluate.evaluation import evaluate  # lazy: CLI start-up
+        from kartrl.evaluate.protocol import races_finished  # lazy: CLI start-up
 
         # lazy: CLI start-up
         from kartrl.runs.summary import export_model, export_paths, tail_average
@@ -174,7 +175,7 @@ def runs_export(
     for kind, path in paths.items():
         console.print(f"{kind:>5}: {path}")
     if evaluation:
-        done, total = evaluation["episodes"] - evaluation["dnf"], evaluation["episodes"]
+        done, total = races_finished(evaluation), evaluation["episodes"]
         mean = fmt_time(evaluation["race_time_mean"])
         console.print(f"races: {done}/{total} finished, mean time {mean} s")
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -29,6 +29,7 @@ __all__ = [
     "RaceSummary",
     "evaluation_row",
     "race",
+    "races_finished",
     "run_episode",
 ]
 
@@ -203,6 +204,11 @@ def race(
 
 def _step_hook(on_step: Callable[[int, dict], None], i: int, obs, action, reward, info) -> None:
     on_step(i, info)
+
+
+def races_finished(row: Mapping[str, Any]) -> int:
+    """How many of an evaluation row's races (:func:`evaluation_row`) finished."""
+    return int(row["episodes"]) - int(row["dnf"])
 
 
 def evaluation_row(

@@ -17,6 +17,7 @@ import torch
 
 from kartrl.config import Config
 from kartrl.envs.factory import EnvFactory
+from kartrl.evaluate.protocol import races_finished
 from kartrl.machine import compute_platform
 from kartrl.progress import Progress
 from kartrl.runs import RunStore, average_checkpoints, load_checkpoint
@@ -142,7 +143,7 @@ class RunKeeper:
             row = self._race(learner.policy, step)
             self.report.evaluation(row)
             self.report.message(
-                f"evaluation at step {step:,}: {r.eval_episodes - row['dnf']}/{r.eval_episodes} "
+                f"evaluation at step {step:,}: {races_finished(row)}/{r.eval_episodes} "
                 f"finished, mean reward {row['reward_mean']:.1f}"
             )
         path = self.run.save_checkpoint(
@@ -191,13 +192,13 @@ class RunKeeper:
         if r.eval_episodes > 0:
             mean = load_checkpoint(path, device=learner.device)
             row = self._race(mean.model, mean.step)
-            what += (f": {r.eval_episodes - row['dnf']}/{r.eval_episodes} finished, "
+            what += (f": {races_finished(row)}/{r.eval_episodes} finished, "
                      f"mean reward {row['reward_mean']:.1f}")  # fmt: skip
             if self.best is not None and row["finish_rate"] < self.best["finish_rate"]:
                 best = self.run.checkpoint_path(int(self.best["step"]))
                 self.report.message(
                     f"{path.name} ({what}) finished fewer than {best.name} "
-                    f"({r.eval_episodes - self.best['dnf']}/{r.eval_episodes}): the run's model "
+                    f"({races_finished(self.best)}/{r.eval_episodes}): the run's model "
                     f"stays {best.name}, the best evaluated checkpoint (checkpoints/best)"
                 )
                 return path
