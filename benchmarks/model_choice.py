@@ -15,8 +15,11 @@ without the run folders:
   where both hold, how much faster or slower one drives (the mean of its race-time differences).
 
 A run that appears in two reports with the same figures (a rerun that repeated the runs bit for
-bit) is counted once. Recipes differ in track, budget and settings, and the runs of one recipe
-are not independent draws of one distribution: read the intervals as a guide.
+bit: the same first finished training race, and the same races of each of its three models)
+is counted once. Runs whose models finished no race are all counted: their figures, all
+nought, cannot tell a rerun from another run that never drove. Recipes differ in track, budget
+and settings, and the runs of one recipe are not independent draws of one distribution: read
+the intervals as a guide.
 
     python benchmarks/model_choice.py benchmarks/results/*-recipe.json
     python benchmarks/model_choice.py benchmarks/results/*-recipe.json --json choice.json
@@ -57,12 +60,11 @@ def load_runs(paths: list[Path]) -> tuple[list[dict], list[str]]:
         for row in rows:
             if not isinstance(row, dict) or not row.get("tail_average"):
                 continue
-            figures = tuple(
-                (row[m]["step"], row[m]["finished"], row[m]["mean_race_time"]) for m in MODELS
-            )
-            key = (row["track"], row["seed"], row["steps"], figures)
+            raced = [row[m] for m in MODELS]
+            figures = tuple((r["step"], r["finished"], r["mean_race_time"]) for r in raced)
+            key = (row["track"], row["seed"], row["steps"], row.get("first_finish_step"), figures)
             name = f"{path.stem}: {row['run']}"
-            if key in seen:
+            if key in seen and any(r["finished"] for r in raced):
                 repeats.append(f"{name} repeats {seen[key]}")
                 continue
             seen[key] = name

@@ -223,3 +223,18 @@ def test_model_choice_refuses_reports_without_the_mean_of_the_last_checkpoints(t
     with pytest.raises(SystemExit) as exit_info:
         load_benchmark("model_choice").main([str(report)])
     assert exit_info.value.code == 2
+
+
+def test_model_choice_counts_two_runs_that_never_drove_as_two(tmp_path):
+    model_choice = load_benchmark("model_choice")
+    nothing = (0, None)
+    base = _report_row("base/seed-6", "raceway", 6, nothing, nothing, nothing)
+    other = base | {"run": "per_env=true/seed-6"}  # another arm, also without a driver
+    driven = _report_row("a/seed-1", "farm", 1, (10, 81.0), (10, 84.0), (10, 83.0))
+    late = driven | {"run": "a/seed-1", "first_finish_step": 300}
+    (tmp_path / "a-recipe.json").write_text(json.dumps([base, driven]))
+    (tmp_path / "b-recipe.json").write_text(json.dumps([other, late]))
+    result = model_choice.main([str(tmp_path / "a-recipe.json"), str(tmp_path / "b-recipe.json")])
+    # neither pair repeats: all-nought figures say nothing, and the first finish differs
+    assert result["repeats"] == []
+    assert len(result["runs"]) == 4
