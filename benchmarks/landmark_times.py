@@ -1,0 +1,65 @@
+"""How long a driver takes from each landmark of the lap to the next, and how much of it off road.
+
+Races the expert or DRQN checkpoints on the built-in simulator (the race protocol: greedy, start
+jitter, races from seed 0) and sums the race clock spent after each landmark of the lap (the
+landmark reached, modulo the track's landmarks per lap) until the next, over every lap of every
+race. It prints, per driver, the races finished and for each landmark in ``--landmarks`` the mean
+seconds per pass and the share of them off the road. Where a DRQN's seconds pile up beside the
+expert's, that is where its race time goes.
+
+    python benchmarks/landmark_times.py expert runs/RUN/checkpoints/step_01600000.h5 \\
+        --track raceway --landmarks 13-17
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+from kartrl.evaluate.agents import DRQNAgent, make_race_agent
+from kartrl.evaluate.protocol import race
+
+
+def landmark_times(agent, track: str, races: int, per_lap: int) -> tuple[int, dict[int, dict]]:
+    """Races finished of ``races``, and per landmark of the lap its passes, the seconds spent
+    after it (summed over passes) and the seconds of them off the road."""
+    spent, off, passes, last = Counter(), Counter(), Counter(), {}
+
+    def on_step(i: int, info: dict) -> None:
+        landmark, clock = int(info["landmark"]) % per_lap, float(info["race_time"])
+        if i in last:
+            before, then = last[i]
+            spent[before] += clock - then
+            off[before] += (clock - then) * bool(info.get("off_road"))
+            passes[before] += before != landmark
+        last[i] = (landmark, clock)
+
+    summary = race(agent, track, episodes=races, seed=0, on_step=on_step)
+    finished = sum(r.finished for r in summary.races)
+    return finished, {k: {"passes": passes[k], "seconds": spent[k], "off_road": off[k]}
+                      for k in spent}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("drivers", nargs="+", help="'expert' or DRQN checkpoint files")
+    parser.add_argument("--track", default="raceway")
+    parser.add_argument("--races", type=int, default=5)
+    parser.add_argument("--landmarks", default="0-39", help="first-last landmark of the lap")
+    parser.add_argument("--per-lap", type=int, default=40, help="the track's landmarks per lap")
+    args = parser.parse_args(argv)
+    first, last = (int(x) for x in args.landmarks.split("-"))
+    for name in args.drivers:
+        agent = make_race_agent("expert", args.track) if name == "expert" else DRQNAgent.load(name)
+        finished, times = landmark_times(agent, args.track, args.races, args.per_lap)
+        cells = []
+        for k in range(first, last + 1):
+            t = times.get(k, {"passes": 0, "seconds": 0.0, "off_road": 0.0})
+            per_pass = t["seconds"] / max(1, t["passes"])
+            share = t["off_road"] / t["seconds"] if t["seconds"] else 0.0
+            cells.append(f"{k}: {per_pass:.2f} s ({share:.0%} off)")
+        print(f"{name}: {finished}/{args.races} finished | " + " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
