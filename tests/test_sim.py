@@ -136,6 +136,25 @@ def test_gas_accelerates_to_top_speed_and_off_road_slows():
     assert info["off_road"] and info["pose"][3] <= params.offroad_top_speed + 1e-6
 
 
+def test_offroad_cost_charges_each_frame_off_the_road_and_nothing_on_it():
+    plain = KartEnv("raceway", obs_size=(32, 32), grayscale=True)
+    costly = KartEnv("raceway", obs_size=(32, 32), grayscale=True, offroad_cost=0.25)
+    plain.reset(seed=0)
+    costly.reset(seed=0)
+    right = np.array([80, 0, 1, 0, 0], np.float32)
+    off_frames, extra = 0, 0.0
+    for action in [GAS] * 200 + [right] * 90 + [GAS] * 60:  # the straight, then into the grass
+        _, r_plain, *_, info = plain.step(action)
+        _, r_costly, *_ = costly.step(action)
+        off_frames += info["off_road"]
+        extra += r_plain - r_costly
+        if off_frames == 0:
+            assert r_costly == r_plain  # on the road the cost is nothing
+    assert off_frames > 30 and extra == pytest.approx(0.25 * off_frames)
+    with pytest.raises(ValueError, match="offroad_cost"):
+        KartEnv("raceway", offroad_cost=-1.0)
+
+
 def test_brake_then_reverse_and_r_scrubs_speed():
     env = KartEnv("raceway", obs_size=(32, 32), grayscale=True)
     env.reset(seed=0)

@@ -66,7 +66,8 @@ class KartEnv(gym.Env):
     pays nothing, and a landmark is paid once. With ``progress_reward > 0`` every metre of
     progress along the centre line also pays that much, and every metre back costs it (the
     course-progress reward of Fuchs et al. 2021, beside or, with ``landmark_reward=0``, instead
-    of the paper's landmarks).
+    of the paper's landmarks). With ``offroad_cost > 0`` every game frame off the road costs
+    that much more (Fuchs et al.'s off-course penalty).
 
     ## Starting State
     The kart stands still on the centre line ``4 m`` behind the start line, facing along the
@@ -97,6 +98,7 @@ class KartEnv(gym.Env):
       rewards summed); default 1. Skipped frames are not drawn.
     * ``laps`` (3), ``landmarks_per_lap`` (the track's, 40), ``landmark_reward`` (1.0),
       ``finish_reward`` (100.0), ``step_cost`` (0.005), ``progress_reward`` (0.0, per metre),
+      ``offroad_cost`` (0.0, per game frame off the road),
       ``stall_seconds`` (10.0), ``wall_seconds`` (0.0: off),
       ``time_limit`` (300.0 s), ``start_jitter`` (False), ``hud`` (True).
     * ``render_mode``: ``"rgb_array"`` makes ``render()`` return RGB at ``render_size``
@@ -122,6 +124,7 @@ class KartEnv(gym.Env):
         finish_reward: float = 100.0,
         step_cost: float = 0.005,
         progress_reward: float = 0.0,
+        offroad_cost: float = 0.0,
         stall_seconds: float = 10.0,
         wall_seconds: float = 0.0,
         time_limit: float = 300.0,
@@ -146,6 +149,9 @@ class KartEnv(gym.Env):
         self.finish_reward = float(finish_reward)
         self.step_cost = float(step_cost)
         self.progress_reward = float(progress_reward)
+        if offroad_cost < 0:
+            raise ValueError(f"offroad_cost must be >= 0 (0: off), got {offroad_cost}")
+        self.offroad_cost = float(offroad_cost)
         self.stall_frames = int(round(stall_seconds / DT))
         if wall_seconds < 0:
             raise ValueError(f"wall_seconds must be >= 0 (0: off), got {wall_seconds}")
@@ -219,6 +225,8 @@ class KartEnv(gym.Env):
             self._since_landmark += 1
             self._wall_since_landmark += self.kart.wall_hit
             reward -= self.step_cost
+            if self._surface == SURFACE_OFFROAD:
+                reward -= self.offroad_cost
             while (
                 self._landmark < self.landmarks_total
                 and self._distance >= self._landmark_at[self._landmark]
