@@ -160,6 +160,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 0)  # its final
+    assert raceway.env.kwargs == "offroad_cost=0.02" and not mountain.env.kwargs
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
     assert mine.learner.gamma == 0.95 and mine.run.total_steps == 9
@@ -201,14 +202,15 @@ ONE_COMMAND_MODELS = {
         "learner.lr_end=5e-5",
         "run.end_average=0",
     ],
-    # trained before raceway's settings took a step size falling to 1e-5
+    # trained before raceway's settings took a step size falling to 1e-5 and the off-road cost
     "drqn-fine-raceway.h5": [
         "env.track=raceway",
         "run.seed=2",
         "env.action_set=fine",
         "learner.lr_end=5e-5",
+        "env.kwargs=",
     ],
-    "drqn-raceway.h5": ["env.track=raceway", "run.seed=5"],
+    "drqn-raceway.h5": ["env.track=raceway", "run.seed=8"],
 }
 
 
