@@ -159,7 +159,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
-    assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 0)  # its final
+    assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 4)
     assert raceway.env.kwargs == "offroad_cost=0.02" and not mountain.env.kwargs
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
@@ -202,15 +202,18 @@ ONE_COMMAND_MODELS = {
         "learner.lr_end=5e-5",
         "run.end_average=0",
     ],
-    # trained before raceway's settings took a step size falling to 1e-5 and the off-road cost
+    # trained before raceway's settings took a step size falling to 1e-5, the off-road cost and
+    # the mean of the last four; its mean was exported after the run (kartrl runs export
+    # --average 4)
     "drqn-fine-raceway.h5": [
         "env.track=raceway",
         "run.seed=2",
         "env.action_set=fine",
         "learner.lr_end=5e-5",
         "env.kwargs=",
+        "run.end_average=0",
     ],
-    "drqn-raceway.h5": ["env.track=raceway", "run.seed=8"],
+    "drqn-raceway.h5": ["env.track=raceway", "run.seed=11"],
 }
 
 

@@ -9,15 +9,15 @@ Four presets exist:
     GPU: one update pushes 40 x 8 frames of 240x320 through the network.
 ``fast`` (default)
     The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
-    farm its driver stays to the end of the run, on raceway in 3 fresh seeds of 3, on mountain
-    in its mean of the last four checkpoints): the ``cpu`` preset's network and departures at a
+    farm its driver stays to the end of the run, on raceway and mountain to the run's model,
+    the mean of its last four checkpoints or its best where the mean falls short): the ``cpu`` preset's network and departures at a
     36x68 input (the convs still tile the frame and end in the same 1x2 map, left and right
     apart), 8 envs stepped together with a replay ratio of 2, the finish learnt as terminal,
     800k env steps with the step size held at 2.5e-4 to 400k and then falling to 5e-5. On the
     simulator's raceway and mountain it trains longer, with gamma 0.97 and the step size
-    falling to 1e-5; on raceway with a cost for each frame off the road; on mountain with
-    sequences of 16, 5-step returns and the last four frames as conv1's input, and the mean of
-    its last four checkpoints as the run's model (:data:`TRACK_SETTINGS`, applied under any
+    falling to 1e-5 and the mean of the last four checkpoints as the run's model; on raceway
+    with a cost for each frame off the road; on mountain with sequences of 16, 5-step returns
+    and the last four frames as conv1's input (:data:`TRACK_SETTINGS`, applied under any
     ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
@@ -151,6 +151,10 @@ TRACK_SETTINGS = {
         # the road at the hairpin and their failed races ended off it; a cost of 0.02 a frame
         # off the road found a driver in all three by 403k and held it: finals 9, 10 and 10 of
         # 10, each within 5 % of its run's best (docs/training.md, "Raceway: a cost for ...").
+        # On fresh seeds 9-11 its finals held in 1 of 3 (5, 10 and 6 of 10); the loop's end
+        # rule (the mean of the last four unless its evaluation finishes fewer races than the
+        # best checkpoint's) ended every run on a model that finished 10 of 10, each within
+        # 5 % of its run's best (docs/training.md, "Raceway: the mean of the last four ...").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",
@@ -158,6 +162,7 @@ TRACK_SETTINGS = {
             "learner.lr_decay_steps=400000",
             "learner.lr_end=1e-5",
             "env.kwargs=offroad_cost=0.02",
+            "run.end_average=4",
         ),
         # Mountain's bends need braking well before them: gamma 0.9 (a horizon of about 1.3 s)
         # found no driver there by 800k in any seed; gamma 0.97 finished training races in
