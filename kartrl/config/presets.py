@@ -11,14 +11,14 @@ Four presets exist:
     The recipe of one command on two CPU cores (``docs/training.md``, "The fast preset"; on
     farm its driver stays to the end of the run, on raceway and mountain to the run's model,
     the mean of its last four checkpoints or its best where the mean falls short): the
-    ``cpu`` preset's network and departures at a 36x68 input (the convs still tile the frame and end in the same 1x2 map, left and right
-    apart), 8 envs stepped together with a replay ratio of 2, the finish learnt as terminal,
-    800k env steps with the step size held at 2.5e-4 to 400k and then falling to 5e-5. On the
-    simulator's raceway and mountain it trains longer, with gamma 0.97 and the step size
-    falling to 1e-5 and the mean of the last four checkpoints as the run's model; on raceway
-    with a cost for each frame off the road; on mountain with sequences of 16, 5-step returns
-    and the last four frames as conv1's input (:data:`TRACK_SETTINGS`, applied under any
-    ``--set``).
+    ``cpu`` preset's network and departures at a 36x68 input (the convs still tile the frame
+    and end in the same 1x2 map, left and right apart), 8 envs stepped together with a replay
+    ratio of 2, the finish learnt as terminal, 800k env steps with the step size held at
+    2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and mountain it trains
+    longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
+    checkpoints as the run's model; on raceway with a cost for each frame off the road; on
+    mountain with sequences of 16, 5-step returns and the last four frames as conv1's input
+    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
