@@ -154,7 +154,7 @@ TRACK_SETTINGS = {
         # On fresh seeds 9-11 its finals held in 1 of 3 (5, 10 and 6 of 10); the loop's end
         # rule (the mean of the last four unless its evaluation finishes fewer races than the
         # best checkpoint's) ended every run on a model that finished 10 of 10, each within
-        # 5 % of its run's best (docs/training.md, "Raceway: the mean of the last four ...").
+        # 5 % of its run's best (docs/training.md, "Raceway: the end rule on fresh seeds ...").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",
