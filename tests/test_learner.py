@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 import torch
 
 from kartrl.config import build_config
 from kartrl.replay import SequenceBatch
 from kartrl.train.learner import Learner, sequence_loss, sequence_targets
-from kartrl.train.schedules import LinearSchedule
+from kartrl.train.schedules import Exploration, LinearSchedule, epsilon_schedule
 
 N, L, B, A = 4, 6, 2, 3
 
@@ -125,6 +128,22 @@ def test_state_dict_round_trip():
 def test_linear_epsilon_schedule():
     eps = LinearSchedule(1.0, 0.1, 100)
     assert eps(0) == 1.0 and abs(eps(50) - 0.55) < 1e-9 and eps(100) == 0.1 and eps(10**6) == 0.1
+
+
+def test_epsilon_falls_again_late_in_the_run_from_where_it_stands():
+    late = ["explore.eps_late_start=300", "explore.eps_late_steps=200", "explore.eps_late_end=0.02"]
+    cfg = build_config("tiny", ["explore.eps_decay_steps=100", *late])
+    eps = Exploration(cfg.explore, n=2)
+    assert eps(100) == eps(299) == cfg.explore.eps_end == 0.1
+    assert abs(eps(400) - 0.06) < 1e-9 and eps(500) == eps(10**6) == 0.02
+    # a second decay that starts before the first ends takes over from the first's value
+    early = epsilon_schedule(replace(cfg.explore, eps_late_start=50))
+    assert abs(early(50) - 0.55) < 1e-9 and early(49) > early(50) > early(100) > early(250)
+    assert early(250) == 0.02
+    # off by default: the first decay's end is kept
+    assert epsilon_schedule(build_config("tiny").explore)(10**7) == 0.1
+    with pytest.raises(ValueError, match="eps_late_end"):
+        build_config("tiny", ["explore.eps_late_end=1.5"])
 
 
 def test_n_step_targets_sum_rewards_up_to_the_sequence_end_or_termination():

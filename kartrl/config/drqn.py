@@ -238,13 +238,17 @@ class LearnerConfig:
 
 @dataclass
 class ExploreConfig:
-    """Epsilon-greedy exploration: linear from ``eps_start`` to ``eps_end`` (then kept), or
-    Ape-X's fixed rate per env.
+    """Epsilon-greedy exploration: linear from ``eps_start`` to ``eps_end`` (then kept, or
+    falling again late in the run), or Ape-X's fixed rate per env.
 
     Attributes:
         eps_start: initial exploration rate.
-        eps_end: final exploration rate (kept after the decay).
+        eps_end: exploration rate after the decay.
         eps_decay_steps: env steps over which epsilon decays linearly.
+        eps_late_steps: a second decay (``0``: none, ``eps_end`` is kept): from env step
+            ``eps_late_start`` epsilon falls linearly to ``eps_late_end`` over this many steps.
+        eps_late_start: the env step the second decay begins at.
+        eps_late_end: the rate it falls to (then kept).
         per_env: instead of the schedule, env ``i`` of ``M`` (over all actors) explores at
             ``apex_base ** (1 + apex_alpha * i / (M - 1))`` throughout (Ape-X; 0.4 and 7 there),
             so some envs explore a lot and others act almost greedily.
@@ -255,6 +259,9 @@ class ExploreConfig:
     eps_start: float = 1.0
     eps_end: float = 0.1
     eps_decay_steps: int = 150_000
+    eps_late_steps: int = 0
+    eps_late_start: int = 0
+    eps_late_end: float = 0.01
     per_env: bool = False
     apex_base: float = 0.4
     apex_alpha: float = 7.0

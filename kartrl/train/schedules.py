@@ -1,5 +1,5 @@
-"""Step schedules: linear epsilon decay (1.0 -> 0.1, then 0.1), importance-sampling beta and the
-learner's step size."""
+"""Step schedules: linear epsilon decay (1.0 -> 0.1, then 0.1, or a second decay late in the
+run), importance-sampling beta and the learner's step size."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 __all__ = [
     "Exploration",
     "LinearSchedule",
+    "ThenSchedule",
     "apex_epsilons",
     "beta_schedule",
     "epsilon_schedule",
@@ -35,9 +36,27 @@ class LinearSchedule:
         return self.start + frac * (self.end - self.start)
 
 
-def epsilon_schedule(explore) -> LinearSchedule:
-    """The exploration schedule of a :class:`~kartrl.config.ExploreConfig` (per env step)."""
-    return LinearSchedule(explore.eps_start, explore.eps_end, explore.eps_decay_steps)
+@dataclass(frozen=True)
+class ThenSchedule:
+    """``first`` before step ``then.delay``, ``then`` from it on."""
+
+    first: LinearSchedule
+    then: LinearSchedule
+
+    def __call__(self, step: int) -> float:
+        return self.first(step) if step < self.then.delay else self.then(step)
+
+
+def epsilon_schedule(explore) -> LinearSchedule | ThenSchedule:
+    """The exploration schedule of a :class:`~kartrl.config.ExploreConfig` (per env step): the
+    decay to ``eps_end`` and, with ``eps_late_steps``, a second one to ``eps_late_end`` that
+    starts from wherever the first stands at ``eps_late_start``."""
+    first = LinearSchedule(explore.eps_start, explore.eps_end, explore.eps_decay_steps)
+    if explore.eps_late_steps <= 0:
+        return first
+    start = explore.eps_late_start
+    late = LinearSchedule(first(start), explore.eps_late_end, explore.eps_late_steps, start)
+    return ThenSchedule(first, late)
 
 
 def beta_schedule(replay_cfg, total_steps: int) -> LinearSchedule:
