@@ -17,6 +17,8 @@ For each run folder given (e.g. every seed of a recipe on every track):
   It is a measurement of when a driver appeared, not a choice: nothing is picked by it.
   ``--no-scan`` leaves it out (``null`` in the JSON), since for a run that never drives the
   scan races every checkpoint.
+* the run's model: the file ``checkpoints/best`` names when the report is made (in a run that
+  ended on the mean of its last checkpoints, ``mean_last_K.h5``), raced the same way;
 * with ``--average K``, the mean of the run's last K checkpoints' weights
   (``kartrl runs export RUN --average K``), raced the same way as the best and the final.
 * with ``--last K``, each of the run's last K checkpoints raced the same way: how many of them
@@ -201,6 +203,8 @@ def report(
     if b and f and b["mean_race_time"] and f["mean_race_time"]:
         gap = round(f["mean_race_time"] / b["mean_race_time"] - 1, 4)
     out["final_vs_best_time"] = gap
+    model = store.best_checkpoint()
+    out["model"] = race_once(model, cfg.env.track, races, known) if model else None
     out["tail_average"] = race_tail_average(folder, cfg.env.track, races, average) if average \
         else None  # fmt: skip
     out["last"] = race_last(store, cfg.env.track, races, last, known) if last else None
@@ -262,19 +266,24 @@ def main() -> None:
     rows = [report(folder, args.races, args.scan, args.average, args.last, steps)
             for folder in args.runs]  # fmt: skip
     head = ("run", "1st finish ep", "step", "min", f"1st {rows[0]['clean_races']}/.. step", "min",
-            "best", "final", "final/best-1", f"1st {args.races}/{args.races} ckpt step", "ep",
-            "min") + ((f"mean of last {args.average}",) if args.average else ()) \
+            "best", "final", "final/best-1", "run's model",
+            f"1st {args.races}/{args.races} ckpt step", "ep", "min") \
+        + ((f"mean of last {args.average}",) if args.average else ()) \
         + ((f"last {args.last}: holding, races finished",) if args.last else ()) \
         + ((f"{args.steps}: holding, races finished",) if steps else ())  # fmt: skip
     print(" | ".join(head))
     for r in rows:
-        b, f, full = r["best"] or {}, r["final"] or {}, r["first_full_checkpoint"] or {}
+        b, f, m = r["best"] or {}, r["final"] or {}, r["model"] or {}
+        full = r["first_full_checkpoint"] or {}
         cells = (Path(r["run"]).name, r["first_finish_episode"], r["first_finish_step"],
                  r["first_finish_minutes"], r["first_clean_checkpoint_step"],
                  r["first_clean_checkpoint_minutes"],
                  f"{b.get('finished', '—')}/{args.races} {_cell(b.get('mean_race_time'))} s",
                  f"{f.get('finished', '—')}/{args.races} {_cell(f.get('mean_race_time'))} s",
-                 r["final_vs_best_time"], full.get("step", "—" if r["scanned"] else "not scanned"),
+                 r["final_vs_best_time"],
+                 f"{m.get('checkpoint', '—')} {m.get('finished', '—')}/{args.races} "
+                 f"{_cell(m.get('mean_race_time'))} s",
+                 full.get("step", "—" if r["scanned"] else "not scanned"),
                  full.get("episodes"),
                  full.get("minutes"))  # fmt: skip
         if r["tail_average"]:

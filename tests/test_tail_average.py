@@ -4,6 +4,7 @@ benchmarks/recipe_report.py's column for it."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -101,6 +102,21 @@ def test_recipe_report_races_the_tail_average(three_checkpoints):
     assert tail["checkpoint"] == "mean of 3" and tail["step"] == 300
     assert 0 <= tail["finished"] <= 1
     assert recipe_report.report(three_checkpoints, races=1, scan=False)["tail_average"] is None
+    assert row["model"] is None  # a run without evaluations has no checkpoints/best
+
+
+def test_recipe_report_races_the_runs_model_that_checkpoints_best_names(
+    three_checkpoints, tmp_path
+):
+    recipe_report = load_benchmark("recipe_report")
+    run = tmp_path / "run"
+    shutil.copytree(three_checkpoints, run)
+    store = RunStore.open(run)
+    mean = average_checkpoints(store.checkpoints()[-2:], store.checkpoint_dir / "mean_last_2.h5")
+    store.set_best(mean)  # as the loop's end does with run.end_average=2
+    model = recipe_report.report(run, races=1, scan=False)["model"]
+    assert model["checkpoint"] == "mean_last_2.h5" and model["step"] == 300
+    assert 0 <= model["finished"] <= 1
 
 
 def test_a_new_run_starts_from_the_average(three_checkpoints, tmp_path):
