@@ -92,7 +92,7 @@ def quantities(rows: list[dict], models: list[dict | None], gap: float, bar: flo
         "holds": sum(t < math.inf for t in times),
         "within": sum(t <= (1 + gap) * b for t, b in zip(times, best, strict=True) if t < math.inf),
         "median": statistics.median(times) if times else math.inf,
-        "under": sum(t <= bar for t in times),
+        "under": sum(t <= bar for t in times if t < math.inf),
         "not_fewer": sum(
             bool(m) and m["finished"] >= (r.get("final") or {}).get("finished", 0)
             for m, r in zip(models, rows, strict=True)

@@ -38,6 +38,8 @@ def test_the_quantities_of_the_runs_models_and_of_every_other_model():
     assert q["final.holds"] == 2 and q["final.median"] == 155.8 and q["final.within"] == 1
     assert q["tail_average.median"] == 140.0 and q["best.within"] == 3
     assert recipe_rule.all_quantities(ROWS, "final", None, 0.05, 141.0)["holds"] == 2
+    # with no bar, 'under' counts the models that hold: seed 2's final does not
+    assert recipe_rule.all_quantities(ROWS, "final", None, 0.05, math.inf)["under"] == 2
 
 
 @pytest.mark.parametrize(
