@@ -11,7 +11,8 @@ the report was made: the mean of the last checkpoints where the loop ended on it
 ``final``, ``best`` or ``tail_average`` (the report's ``--average K``). Over the reports' runs:
 
 * ``runs``: how many runs;
-* ``holds``: runs whose model finishes at least 9 of 10 races (the issue's bar);
+* ``holds``: runs whose model finishes at least 9 of 10 races (the issue's bar; 9 in 10 of
+  ``--races``, the reports' own);
 * ``within``: runs whose model holds with a mean race time at most ``--gap`` (5 %) over the
   run's best checkpoint's (over the races that one finished);
 * ``median``: the median of the models' mean race times, a model that does not hold counting as
@@ -69,9 +70,9 @@ def run_model(row: dict, root: Path | None) -> dict | None:
                 None)  # fmt: skip
 
 
-def race_time(result: dict | None) -> float:
-    """A raced model's mean race time, ``inf`` where it does not hold."""
-    if not result or not holds(result, 10) or result["mean_race_time"] is None:
+def race_time(result: dict | None, races: int = 10) -> float:
+    """A raced model's mean race time, ``inf`` where it does not hold (of ``races`` races)."""
+    if not result or not holds(result, races) or result["mean_race_time"] is None:
         return math.inf
     return float(result["mean_race_time"])
 
@@ -82,9 +83,12 @@ def _mean_time(result: dict | None) -> float:
     return math.inf if t is None else float(t)
 
 
-def quantities(rows: list[dict], models: list[dict | None], gap: float, bar: float) -> dict:
-    """The rule's figures of one model per run (``models[i]`` of ``rows[i]``)."""
-    times = [race_time(m) for m in models]
+def quantities(
+    rows: list[dict], models: list[dict], gap: float, bar: float, races: int = 10
+) -> dict:
+    """The rule's figures of one model per run (``models[i]`` of ``rows[i]``), each raced
+    ``races`` times."""
+    times = [race_time(m, races) for m in models]
     best = [_mean_time(r.get("best")) for r in rows]
     last = [r["last"] for r in rows if r.get("last")]
     return {
@@ -94,23 +98,25 @@ def quantities(rows: list[dict], models: list[dict | None], gap: float, bar: flo
         "median": statistics.median(times) if times else math.inf,
         "under": sum(t <= bar for t in times if t < math.inf),
         "not_fewer": sum(
-            bool(m) and m["finished"] >= (r.get("final") or {}).get("finished", 0)
+            m["finished"] >= (r.get("final") or {}).get("finished", 0)
             for m, r in zip(models, rows, strict=True)
-        ),  # fmt: skip
+        ),
         "last": sum(t["finished"] for t in last) if len(last) == len(rows) else math.nan,
         "last_holding": sum(t["holding"] for t in last) if len(last) == len(rows) else math.nan,
     }
 
 
-def all_quantities(rows: list[dict], judged: str, root: Path | None, gap: float, bar: float):
-    """Every quantity: the judged model's by name, every model's as ``MODEL.NAME`` (the run's
-    model only where every run's is known)."""
+def all_quantities(
+    rows: list[dict], judged: str, root: Path | None, gap: float, bar: float, races: int = 10
+) -> dict[str, float]:
+    """Every quantity (:func:`quantities`): the judged model's by name, every model's as
+    ``MODEL.NAME`` (the run's model only where every run's is known)."""
     out: dict[str, float] = {}
     for name in MODELS:
         picks = [run_model(r, root) if name == "model" else r.get(name) for r in rows]
         if any(p is None for p in picks):
             continue
-        q = quantities(rows, picks, gap, bar)
+        q = quantities(rows, picks, gap, bar, races)
         out.update({f"{name}.{k}": v for k, v in q.items()})
         if name == judged:
             out.update(q)
@@ -141,11 +147,11 @@ def check(condition: str, values: dict) -> tuple[float, float, bool]:
     return a, b, OPS["=" if op == "==" else op](a, b)
 
 
-def _time(result: dict | None) -> str:
+def _raced(result: dict | None, races: int) -> str:
     if not result:
         return "—"
     t = result["mean_race_time"]
-    return f"{result['finished']}/10 {'—' if t is None else f'{t:.2f} s'}"
+    return f"{result['finished']}/{races} {'—' if t is None else f'{t:.2f} s'}"
 
 
 def main() -> None:
@@ -160,6 +166,7 @@ def main() -> None:
     )
     parser.add_argument("--gap", type=float, default=0.05, help="'within' of the best: 0.05")
     parser.add_argument("--bar", type=float, default=math.inf, help="'under': seconds")
+    parser.add_argument("--races", type=int, default=10, help="the reports' --races")
     args = parser.parse_args()
     rows = []
     for path in args.reports:
@@ -170,7 +177,7 @@ def main() -> None:
         if not isinstance(loaded, list) or not all(isinstance(r, dict) for r in loaded):
             parser.exit(2, f"recipe_rule.py: {path}: not a recipe_report.py JSON list\n")
         rows += loaded
-    values = all_quantities(rows, args.model, args.root, args.gap, args.bar)
+    values = all_quantities(rows, args.model, args.root, args.gap, args.bar, args.races)
     if "runs" not in values:
         known = "a report made before it recorded the run's model needs --root"
         parser.exit(2, f"recipe_rule.py: --model {args.model}: not known for every run ({known})\n")
@@ -183,10 +190,12 @@ def main() -> None:
     )
     for r in rows:
         m, b, last = run_model(r, args.root), r.get("best"), r.get("last") or {}
-        t, bt = race_time(r.get(args.model) if args.model != "model" else m), _mean_time(b)
+        judged = r.get(args.model) if args.model != "model" else m
+        t, bt = race_time(judged, args.races), _mean_time(b)
         gap = f"{100 * (t / bt - 1):+.1f} %" if math.isfinite(t) and math.isfinite(bt) else "—"
-        print(f"{r['run']} | {r['seed']} | {(m or {}).get('checkpoint', 'unknown')} {_time(m)} | "
-              f"{_time(b)} | {_time(r.get('final'))} | {gap} | "
+        print(f"{r['run']} | {r['seed']} | {(m or {}).get('checkpoint', 'unknown')} "
+              f"{_raced(m, args.races)} | {_raced(b, args.races)} | "
+              f"{_raced(r.get('final'), args.races)} | {gap} | "
               f"{last.get('holding', '—')}, {last.get('finished', '—')}")  # fmt: skip
     print(
         f"\n{args.model}: "
