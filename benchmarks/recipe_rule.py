@@ -64,8 +64,9 @@ def run_model(row: dict, root: Path | None) -> dict | None:
     if pointer is None or not pointer.is_file():
         return None
     name = pointer.read_text().strip()
-    if name.startswith("mean_last_"):
-        return row.get("tail_average")
+    if name.startswith("mean_last_"):  # the report's mean, if it is of as many checkpoints
+        tail = row.get("tail_average") or {}
+        return tail if name == f"mean_last_{len(tail.get('averaged_from', ()))}.h5" else None
     return next((row[k] for k in ("best", "final") if (row.get(k) or {}).get("checkpoint") == name),
                 None)  # fmt: skip
 

@@ -17,8 +17,9 @@ def raced(name: str, finished: int, time: float | None) -> dict:
 
 
 def row(seed: int, model: dict | None, best: dict, final: dict, last: int = 70) -> dict:
+    mean = {**raced("mean of 4", 10, 140.0), "averaged_from": ["w.h5", "x.h5", "y.h5", "z.h5"]}
     return {"run": f"study/arm/seed-{seed}", "seed": seed, "best": best, "final": final,
-            "tail_average": raced("mean of 4", 10, 140.0), "model": model,
+            "tail_average": mean, "model": model,
             "last": {"holding": 5, "finished": last, "races": 80}}  # fmt: skip
 
 
@@ -67,6 +68,9 @@ def test_an_older_report_finds_the_runs_model_by_the_run_folders_pointer(tmp_pat
         (tmp_path / r["run"] / "checkpoints" / "best").write_text(name + "\n")
     picks = [recipe_rule.run_model(r, tmp_path) for r in old]
     assert picks == [old[0]["tail_average"], old[1]["best"], old[2]["final"]]
+    # a mean of another number of checkpoints than the report's is not the report's mean
+    (tmp_path / old[0]["run"] / "checkpoints" / "best").write_text("mean_last_3.h5\n")
+    assert recipe_rule.run_model(old[0], tmp_path) is None
 
 
 def test_the_script_prints_each_condition_and_the_verdict(tmp_path, monkeypatch, capsys):
@@ -80,10 +84,10 @@ def test_the_script_prints_each_condition_and_the_verdict(tmp_path, monkeypatch,
     monkeypatch.setattr(sys, "argv", [*argv, "within=runs"])
     recipe_rule.main()
     assert capsys.readouterr().out.rstrip().endswith("FAIL")
-    for bad in (["--require", "speed>1"], ["--model", "model", "--require", "holds>=1"]):
-        if bad[1] == "model":
-            report.write_text(json.dumps([{**r, "model": None} for r in ROWS]))
-        monkeypatch.setattr(sys, "argv", ["recipe_rule.py", str(report), *bad])
+    old = tmp_path / "old-recipe.json"  # a report from before reports recorded the model
+    old.write_text(json.dumps([{**r, "model": None} for r in ROWS]))
+    for path, condition in ((report, "speed>1"), (old, "holds>=1")):
+        monkeypatch.setattr(sys, "argv", ["recipe_rule.py", str(path), "--require", condition])
         with pytest.raises(SystemExit) as exit_:
             recipe_rule.main()
         assert exit_.value.code == 2 and "|" not in capsys.readouterr().out  # nothing printed
