@@ -22,6 +22,15 @@ run's ``run.eval_seed``, ``run.eval_episodes`` times; the final's and the best's
 the loop's own rows of the run's ``evaluations`` table.
 
     python benchmarks/end_guard.py benchmarks/results/*-recipe.json --root /work/runs
+
+For each rule it counts the runs whose pick holds, the races they finish, the runs whose pick
+holds within 5 % of its run's best (the report's ``best``, by race time on seeds 0-9: the
+issue's second bar) and the runs where it falls back. ``--saved FILE`` reads the runs of an
+earlier ``--json FILE`` instead of racing (their folders may be gone), and counts the same
+against the reports given:
+
+    python benchmarks/end_guard.py benchmarks/results/*-recipe.json \
+        --saved benchmarks/results/end-guard.json
 """
 
 from __future__ import annotations
@@ -122,6 +131,30 @@ def study(reports: list[Path], root: Path, last: int) -> list[dict]:
     return out
 
 
+def within(pick: dict, best: dict | None, gap: float = 0.05) -> bool:
+    """Whether a rule's pick holds in at most ``1 + gap`` times its run's best's race time."""
+    t, b = pick["mean_race_time"], (best or {}).get("mean_race_time")
+    return holds(pick, 10) and t is not None and b is not None and t <= (1 + gap) * b
+
+
+def summary(runs: list[dict], reports: list[Path]) -> list[tuple]:
+    """Per rule: the runs whose pick holds, their races finished, the runs whose pick holds
+    within 5 % of the run's best (its report's ``best``), and the runs where it falls back."""
+    best = {}
+    for path in reports:
+        rows = json.loads(path.read_text())
+        for row in rows if isinstance(rows, list) else []:
+            if isinstance(row, dict) and row.get("best"):
+                best[(path.stem, row["run"])] = row["best"]
+    out = []
+    for rule in RULES:
+        picks = [(run["picks"][rule], best.get((run["report"], run["run"]))) for run in runs]
+        out.append((rule, sum(holds(p, 10) for p, _ in picks), sum(p["finished"] for p, _ in picks),
+                    sum(within(p, b) for p, b in picks),
+                    sum(p["model"] != "tail_average" for p, _ in picks)))  # fmt: skip
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reports", nargs="+", type=Path, help="recipe_report.py JSON files")
@@ -129,18 +162,18 @@ def main() -> None:
     parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean (K)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="write every figure here")
+    parser.add_argument("--saved", type=Path, default=None, help="an earlier --json: no racing")
     args = parser.parse_args()
     use_threads(args.threads)
-    runs = study(args.reports, args.root, args.last)
-    print(f"\n{len(runs)} runs | rule | holds (9+ of 10, seeds 0-9) | races finished | fell back")
-    for rule in RULES:
-        picks = [run["picks"][rule] for run in runs]
-        held = sum(holds(p, 10) for p in picks)
-        back = sum(p["model"] != "tail_average" for p in picks)
-        print(
-            f"{rule:>12} | {held} | {sum(p['finished'] for p in picks)}/{10 * len(runs)} | {back}"
-        )
-    if args.json:
+    if args.saved:
+        runs = json.loads(args.saved.read_text())
+    else:
+        runs = study(args.reports, args.root, args.last)
+    print(f"\n{len(runs)} runs | rule | holds (9+ of 10, seeds 0-9) | races finished | "
+          "holds within 5 % of the run's best | fell back")  # fmt: skip
+    for rule, held, finished, near, back in summary(runs, args.reports):
+        print(f"{rule:>12} | {held} | {finished}/{10 * len(runs)} | {near} | {back}")
+    if args.json and not args.saved:
         args.json.write_text(json.dumps(runs, indent=1))
 
 

@@ -196,6 +196,15 @@ def test_end_guard_races_the_mean_as_the_loop_does_and_scores_each_rule(tmp_path
         f"{mean['reward']:.1f}" in said  # fmt: skip
     assert run["picks"]["mean"] == {"model": "tail_average", "finished": 7, "mean_race_time": 90.0}
 
+    # the summary: holds, races, holds within 5 % of the run's report's best, fell back
+    rows = {rule: row for rule, *row in end_guard.summary([run], [report])}
+    assert rows["mean"] == [0, 7, 0, 0] and rows["mean|final"][1] in (3, 7)
+    far = {**run, "picks": {**run["picks"], "mean": {**model(300, 10), "mean_race_time": 95.0,
+                                                     "model": "tail_average"}}}  # fmt: skip
+    assert end_guard.summary([far], [report])[0] == ("mean", 1, 10, 0, 0)  # 5.6 % over the best
+    near = {**far["picks"]["mean"], "mean_race_time": 94.5}  # 5.0 % over: within
+    assert end_guard.within(near, model(200, 10)) and not end_guard.within(near, None)
+
     fewer, more = {"finished": 3, "reward": 9.0}, {"finished": 5, "reward": 1.0}
     assert end_guard.choose(fewer, more, more) == {
         "mean": "tail_average", "mean|final": "final", "mean|best": "best",
