@@ -49,7 +49,7 @@ from kartrl.runs.summary import tail_average
 from kartrl.train.validation import greedy_evaluation, is_loop_row, rank
 
 sys.path.insert(0, str(Path(__file__).parent))
-from recipe_report import holds  # noqa: E402
+from recipe_report import holds, within  # noqa: E402
 
 RULES = ("mean", "mean|final", "mean|best", "best of all")
 
@@ -131,12 +131,6 @@ def study(reports: list[Path], root: Path, last: int) -> list[dict]:
     return out
 
 
-def within(pick: dict, best: dict | None, gap: float = 0.05) -> bool:
-    """Whether a rule's pick holds in at most ``1 + gap`` times its run's best's race time."""
-    t, b = pick["mean_race_time"], (best or {}).get("mean_race_time")
-    return holds(pick, 10) and t is not None and b is not None and t <= (1 + gap) * b
-
-
 def summary(runs: list[dict], reports: list[Path]) -> list[tuple]:
     """Per rule: the runs whose pick holds, their races finished, the runs whose pick holds
     within 5 % of the run's best (its report's ``best``), and the runs where it falls back."""
@@ -150,7 +144,7 @@ def summary(runs: list[dict], reports: list[Path]) -> list[tuple]:
     for rule in RULES:
         picks = [(run["picks"][rule], best.get((run["report"], run["run"]))) for run in runs]
         out.append((rule, sum(holds(p, 10) for p, _ in picks), sum(p["finished"] for p, _ in picks),
-                    sum(within(p, b) for p, b in picks),
+                    sum(within(p, b, 10) for p, b in picks),
                     sum(p["model"] != "tail_average" for p, _ in picks)))  # fmt: skip
     return out
 

@@ -109,6 +109,13 @@ def holds(result: dict, races: int) -> bool:
     return result["finished"] >= math.ceil(0.9 * races)
 
 
+def within(result: dict | None, best: dict | None, races: int, gap: float = 0.05) -> bool:
+    """Whether a raced model holds (:func:`holds`) in at most ``1 + gap`` times the mean race
+    time of its run's best (the issue's second bar); ``False`` where the best finished none."""
+    t, b = (result or {}).get("mean_race_time"), (best or {}).get("mean_race_time")
+    return bool(result) and holds(result, races) and None not in (t, b) and t <= (1 + gap) * b
+
+
 def race_each(paths: list[Path], track: str, races: int, known: dict) -> dict:
     """Each checkpoint of ``paths`` raced (``known``: :func:`race_once`'s results): how many
     hold and how many races they finish in all."""

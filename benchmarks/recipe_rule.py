@@ -14,7 +14,8 @@ the report was made: the mean of the last checkpoints where the loop ended on it
 * ``holds``: runs whose model finishes at least 9 of 10 races (the issue's bar; 9 in 10 of
   ``--races``, the reports' own);
 * ``within``: runs whose model holds with a mean race time at most ``--gap`` (5 %) over the
-  run's best checkpoint's (over the races that one finished);
+  run's best checkpoint's (over the races that one finished; a best that finished none counts
+  as not within);
 * ``median``: the median of the models' mean race times, a model that does not hold counting as
   the slowest (``inf``);
 * ``under``: runs whose model holds in at most ``--bar`` seconds;
@@ -47,7 +48,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))  # the reports' own rule for a model that holds
-from recipe_report import holds  # noqa: E402
+from recipe_report import holds, within  # noqa: E402
 
 MODELS = ("model", "final", "best", "tail_average")
 OPS = {">=": operator.ge, "<=": operator.le, ">": operator.gt, "<": operator.lt, "=": operator.eq}
@@ -90,12 +91,13 @@ def quantities(
     """The rule's figures of one model per run (``models[i]`` of ``rows[i]``), each raced
     ``races`` times."""
     times = [race_time(m, races) for m in models]
-    best = [_mean_time(r.get("best")) for r in rows]
     last = [r["last"] for r in rows if r.get("last")]
     return {
         "runs": len(rows),
         "holds": sum(t < math.inf for t in times),
-        "within": sum(t <= (1 + gap) * b for t, b in zip(times, best, strict=True) if t < math.inf),
+        "within": sum(
+            within(m, r.get("best"), races, gap) for m, r in zip(models, rows, strict=True)
+        ),
         "median": statistics.median(times) if times else math.inf,
         "under": sum(t <= bar for t in times if t < math.inf),
         "not_fewer": sum(

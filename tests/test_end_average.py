@@ -203,7 +203,7 @@ def test_end_guard_races_the_mean_as_the_loop_does_and_scores_each_rule(tmp_path
                                                      "model": "tail_average"}}}  # fmt: skip
     assert end_guard.summary([far], [report])[0] == ("mean", 1, 10, 0, 0)  # 5.6 % over the best
     near = {**far["picks"]["mean"], "mean_race_time": 94.5}  # 5.0 % over: within
-    assert end_guard.within(near, model(200, 10)) and not end_guard.within(near, None)
+    assert end_guard.within(near, model(200, 10), 10) and not end_guard.within(near, None, 10)
 
     fewer, more = {"finished": 3, "reward": 9.0}, {"finished": 5, "reward": 1.0}
     assert end_guard.choose(fewer, more, more) == {
