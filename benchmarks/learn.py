@@ -5,8 +5,9 @@ Trains the default preset (``fast``, with its settings for the track; any preset
 prints at the end: the episode and wall time of the first finished race, and the 10-race result
 (mean race time over finished races, DNFs, start jitter from seeds 0-9) of the best checkpoint
 by the training's own greedy evaluations (seeds 1000+, so the races here are not the data it
-was picked on), of the final checkpoint and, in a run with ``run.end_average`` (mountain's
-default), of the mean of its last checkpoints, the run's model (``end_average``).
+was picked on), of the final checkpoint and, in a run with ``run.end_average`` (raceway's and
+mountain's default), of the mean of its last checkpoints (``end_average``); ``model`` names the
+run's model, the one of these ``checkpoints/best`` points at.
 
     python benchmarks/learn.py --track farm [--steps 400000] [--set learner.n_step=3 ...]
 
@@ -28,6 +29,7 @@ from kartrl.machine import threads_used
 from kartrl.progress import Progress
 from kartrl.runs import RunStore
 from kartrl.train import train
+from kartrl.train.keeper import END_MODEL
 from kartrl.train.validation import best_evaluated
 
 
@@ -72,9 +74,10 @@ def main() -> None:
     best = best_evaluated(store)
     if best is not None:
         chosen["best"] = best
-    model = store.best_checkpoint()  # with run.end_average (mountain): the mean, raced too
-    if model is not None and model != best:
-        chosen["end_average"] = model
+    means = sorted(store.checkpoint_dir.glob(END_MODEL.format("*")))  # run.end_average's
+    if means:
+        chosen["end_average"] = means[0]
+    model = store.best_checkpoint()
     results = {}
     for name, path in chosen.items():
         summary = race(DRQNAgent.load(path), args.track, episodes=args.races)
@@ -90,6 +93,7 @@ def main() -> None:
         "train_wall_s": round(wall, 1),
         "first_finished_race": progress.first,
         "races": args.races,
+        "model": model.name if model is not None else None,
         **results,
         "threads": threads_used(),
     }

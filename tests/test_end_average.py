@@ -34,7 +34,24 @@ def assert_same_network(a, b) -> None:
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
-def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(tmp_path):
+@pytest.fixture
+def later_ranks_higher(monkeypatch):
+    """The loop's races, made up: none finishes, and each ranks above the one before by its
+    mean reward, so the mean, raced last, ranks first (a real tiny run's ranks are chance)."""
+    calls = iter(range(1000))
+
+    def race(self, model, step):
+        episodes = self.cfg.run.eval_episodes
+        return {**original(self, model, step), "finish_rate": 0.0, "dnf": episodes,
+                "reward_mean": float(next(calls))}  # fmt: skip
+
+    original = RunKeeper._race
+    monkeypatch.setattr(RunKeeper, "_race", race)
+
+
+def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(
+    tmp_path, later_ranks_higher
+):
     cfg, plain = tiny(300, "run.end_average=2"), tiny(300)
     progress = RecordingProgress()
     result = train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "a", cfg),
@@ -60,7 +77,9 @@ def test_the_run_ends_with_the_mean_of_its_last_checkpoints_as_its_model(tmp_pat
     assert best_evaluated(store).name == plain_best.name
 
 
-def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tmp_path):
+def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(
+    tmp_path, later_ranks_higher
+):
     cfg = tiny(300, "run.end_average=2")
     run = tmp_path / "run"
     train(cfg, make_env_factory(cfg), run=RunStore.create(run, cfg), stop=lambda: True)
@@ -88,7 +107,9 @@ def test_a_stopped_run_has_no_end_model_and_a_resume_writes_it_at_the_new_end(tm
     assert_same_network(load_checkpoint(store.best_checkpoint()), load_checkpoint(expected))
 
 
-def test_a_run_with_fewer_checkpoints_than_k_averages_them_all_and_with_one_none(tmp_path):
+def test_a_run_with_fewer_checkpoints_than_k_averages_them_all_and_with_one_none(
+    tmp_path, later_ranks_higher
+):
     with pytest.raises(ValueError, match="end_average"):
         tiny(300, "run.end_average=-1")
     cfg = tiny(250, "run.end_average=5")  # checkpoints at 100, 200 and the end, 250
@@ -109,17 +130,25 @@ def test_a_run_with_fewer_checkpoints_than_k_averages_them_all_and_with_one_none
     assert "run.end_average=4: one checkpoint, no mean" in progress.messages
 
 
-@pytest.mark.parametrize(("mean_rate", "model"), [(0.5, "step_00000200.h5"),
-                                                   (1.0, "mean_last_2.h5")])  # fmt: skip
-def test_a_mean_that_finishes_fewer_evaluation_races_than_the_best_is_not_the_model(
-    tmp_path, monkeypatch, mean_rate, model
+@pytest.mark.parametrize(
+    ("mean", "model"),
+    [
+        ((0.5, 9.0), "step_00000200.h5"),  # fewer races, whatever its reward
+        ((1.0, 1.0), "step_00000200.h5"),  # as many races, a lower reward
+        ((1.0, 2.0), "step_00000200.h5"),  # a tie: the checkpoint stays, as between them
+        ((1.0, 3.0), "mean_last_2.h5"),  # as many races, a higher reward
+    ],
+)
+def test_the_mean_is_the_model_only_where_it_ranks_above_the_best_evaluated_checkpoint(
+    tmp_path, monkeypatch, mean, model
 ):
-    # the loop's evaluations, made up: the checkpoints at 100, 200 and 300 finish half, all and
-    # half of their races, the mean (the fourth race) mean_rate of them
-    rates = iter([0.5, 1.0, 0.5, mean_rate])
+    # the loop's evaluations, made up (finish rate, mean reward): the checkpoints at 100, 200
+    # and 300, then the mean of the last two
+    races = iter([(0.5, 5.0), (1.0, 2.0), (1.0, 1.5), mean])
 
     def race(self, model, step):
-        return {**original(self, model, step), "finish_rate": (rate := next(rates)),
+        rate, reward = next(races)
+        return {**original(self, model, step), "finish_rate": rate, "reward_mean": reward,
                 "dnf": round((1 - rate) * self.cfg.run.eval_episodes)}  # fmt: skip
 
     original = RunKeeper._race
@@ -129,15 +158,20 @@ def test_a_mean_that_finishes_fewer_evaluation_races_than_the_best_is_not_the_mo
     store = RunStore.open(tmp_path / "r")
     assert store.best_checkpoint().name == model
     assert (store.checkpoint_dir / "mean_last_2.h5").exists()  # written either way
-    said = [m for m in progress.messages if "finished fewer than" in m]
+    stays = [m for m in progress.messages if "ranks no higher than" in m]
     if model.startswith("step_"):
-        assert len(said) == 1 and "mean_last_2.h5" in said[0] and "1/2 finished" in said[0]
-        assert "the run's model stays step_00000200.h5" in said[0] and "(2/2)" in said[0]
+        finished = f"{round(mean[0] * 2)}/2 finished, mean reward {mean[1]:.1f}"
+        assert len(stays) == 1 and "mean_last_2.h5" in stays[0] and finished in stays[0]
+        assert "the run's model stays step_00000200.h5" in stays[0]
+        assert "(2/2 finished, mean reward 2.0)" in stays[0]
     else:
-        assert not said
+        assert not stays
+        assert any(m.startswith("the run's model (mean_last_2.h5") for m in progress.messages)
 
 
-def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(tmp_path, monkeypatch):
+def test_kartrl_train_says_the_mean_is_the_runs_model_and_race_takes_it(
+    tmp_path, monkeypatch, later_ranks_higher
+):
     monkeypatch.chdir(tmp_path)
     result = runner.invoke(app, ["train", "--preset", "tiny", "--steps", "200",
                                  "--checkpoint-every", "100", "--run-dir", "runs/t",
@@ -171,6 +205,7 @@ def test_learn_benchmark_races_the_mean_beside_best_and_final(tmp_path, monkeypa
     assert report["final"]["checkpoint"] == "step_00000300.h5"
     assert report["best"]["checkpoint"].startswith("step_")  # the best evaluated checkpoint
     assert report["end_average"]["checkpoint"] == "mean_last_2.h5"
+    assert report["model"] == RunStore.open(tmp_path / "r").best_checkpoint().name
     assert all(report[k]["finished"] + report[k]["dnf"] == 1 for k in ("final", "best"))
 
 

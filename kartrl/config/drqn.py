@@ -282,11 +282,11 @@ class RunConfig:
         eval_seed: those episodes start from seeds ``eval_seed``, ``eval_seed + 1``, ...
         end_average: at the end of a run (``total_steps`` reached, not on a stop), write
             ``checkpoints/mean_last_K.h5``, the mean of the last ``K`` checkpoints' networks
-            (``mean_last_N.h5`` of all ``N`` in a run that wrote fewer; none with one), and point
-            ``checkpoints/best`` at it, so ``kartrl race`` and any command given
-            ``latest-run`` or ``RUN/checkpoints/best`` take it (``0``: off; ``best`` stays the
-            best evaluated checkpoint), unless the mean finishes fewer evaluation races than
-            that checkpoint did. See :meth:`kartrl.train.keeper.RunKeeper.end`.
+            (``mean_last_N.h5`` of all ``N`` in a run that wrote fewer; none with one), race it
+            as one more checkpoint and point ``checkpoints/best`` at it where it ranks above
+            the best evaluated one (more races finished, or as many and a higher mean reward),
+            so ``kartrl race`` and ``latest-run`` take it (``0``: off; ``best`` stays the best
+            evaluated checkpoint). See :meth:`kartrl.train.keeper.RunKeeper.end`.
         init_from: a checkpoint file whose online network starts this run (``""``: random
             weights); the target network starts as its copy. Replay, optimiser, exploration
             schedule and counters start fresh. The network sections must match.

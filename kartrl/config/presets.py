@@ -155,6 +155,8 @@ TRACK_SETTINGS = {
         # rule (the mean of the last four unless its evaluation finishes fewer races than the
         # best checkpoint's) ended every run on a model that finished 10 of 10, each within
         # 5 % of its run's best (docs/training.md, "Raceway: the end rule on fresh seeds ...").
+        # That rule has since given way to the mean as one more checkpoint, the run's model
+        # where it ranks first (docs/training.md, "The run's model: whichever ranks first ...").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",

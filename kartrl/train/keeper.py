@@ -170,16 +170,15 @@ class RunKeeper:
         """With ``run.end_average = K``: write ``checkpoints/mean_last_N.h5``, the mean of the
         last ``N = min(K, checkpoints written)`` checkpoints' networks
         (:func:`kartrl.runs.average_checkpoints`), race it as a checkpoint is raced (reported,
-        not a row of the table: those are the checkpoints') and point ``checkpoints/best`` at
-        it; returns it. ``None`` when off, without a run, or when the run wrote one checkpoint
-        (a run cut short: nothing to average, and ``best`` stays the best evaluated one). A
-        resume that trains on removes the file and names the best evaluated checkpoint again
-        (:meth:`begin`) until its own end.
-
-        A mean of networks that each drive can drive nowhere, so where its race finishes fewer
-        races than the best evaluated checkpoint's did, ``best`` stays at that checkpoint (the
-        file is still written, and said so); ``docs/training.md``, "The run's model: the mean,
-        unless its own evaluation finishes fewer races"."""
+        not a row of the table: those are the checkpoints') and, as one more checkpoint, point
+        ``checkpoints/best`` at it when its race ranks above the best evaluated checkpoint's
+        (:func:`kartrl.train.validation.rank`: races finished, then mean reward; a tie keeps
+        the checkpoint, as between checkpoints). Without evaluations the mean is the model.
+        Returns the mean's file, written either way; ``None`` when off, without a run, or when
+        the run wrote one checkpoint (a run cut short: nothing to average). A resume that
+        trains on removes the file and names the best evaluated checkpoint again
+        (:meth:`begin`) until its own end. Why this rule: ``docs/training.md``, "The run's
+        model: whichever ranks first, the mean one more checkpoint"."""
         r = self.cfg.run
         if self.run is None or r.end_average == 0:
             return None
@@ -194,12 +193,13 @@ class RunKeeper:
             row = self._race(mean.model, mean.step)
             what += (f": {races_finished(row)}/{r.eval_episodes} finished, "
                      f"mean reward {row['reward_mean']:.1f}")  # fmt: skip
-            if self.best is not None and row["finish_rate"] < self.best["finish_rate"]:
+            if self.best is not None and rank(row) <= rank(self.best):
                 best = self.run.checkpoint_path(int(self.best["step"]))
                 self.report.message(
-                    f"{path.name} ({what}) finished fewer than {best.name} "
-                    f"({races_finished(self.best)}/{r.eval_episodes}): the run's model "
-                    f"stays {best.name}, the best evaluated checkpoint (checkpoints/best)"
+                    f"{path.name} ({what}) ranks no higher than {best.name} "
+                    f"({races_finished(self.best)}/{r.eval_episodes} finished, mean reward "
+                    f"{self.best['reward_mean']:.1f}): the run's model stays {best.name}, the "
+                    "best evaluated checkpoint (checkpoints/best)"
                 )
                 return path
         self.run.set_best(path)
