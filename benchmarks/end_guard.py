@@ -12,9 +12,10 @@ its JSON, so nothing is raced twice):
 * ``mean|final``: the mean, or the final checkpoint when the mean finishes fewer evaluation
   races than the final's own evaluation did;
 * ``mean|best``: the mean, or the best evaluated checkpoint when the mean finishes fewer
-  evaluation races than it (what :meth:`kartrl.train.keeper.RunKeeper.end` does since);
+  evaluation races than it (what :meth:`kartrl.train.keeper.RunKeeper.end` did after this
+  study, until the nine-run test of the next rule written in ``docs/training.md``);
 * ``best of all``: whichever ranks first on the evaluation seeds (races finished, then mean
-  reward), the mean counted as one more checkpoint.
+  reward), the mean counted as one more checkpoint (what it does since that test).
 
 The reports are those of ``--races 10`` (a model holds at 9 of 10). For each report run whose
 folder is still under ``--root`` it races the mean once with the loop's own evaluation, from the
@@ -31,6 +32,9 @@ against the reports given:
 
     python benchmarks/end_guard.py benchmarks/results/*-recipe.json \
         --saved benchmarks/results/end-guard.json
+
+``--from REPORT`` also counts the runs from the first run of that report on (in the order of
+``--saved``, or of the reports given): the runs after a rule was adopted, say.
 """
 
 from __future__ import annotations
@@ -157,16 +161,27 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="write every figure here")
     parser.add_argument("--saved", type=Path, default=None, help="an earlier --json: no racing")
+    parser.add_argument("--from", dest="start", default=None, metavar="REPORT",
+                        help="also count the runs from this report's first run on (its stem, "
+                        "e.g. seq-raceway-b-recipe)")  # fmt: skip
     args = parser.parse_args()
     use_threads(args.threads)
     if args.saved:
         runs = json.loads(args.saved.read_text())
     else:
         runs = study(args.reports, args.root, args.last)
-    print(f"\n{len(runs)} runs | rule | holds (9+ of 10, seeds 0-9) | races finished | "
-          "holds within 5 % of the run's best | fell back")  # fmt: skip
-    for rule, held, finished, near, back in summary(runs, args.reports):
-        print(f"{rule:>12} | {held} | {finished}/{10 * len(runs)} | {near} | {back}")
+    groups = [("", runs)]
+    if args.start is not None:
+        stem = Path(args.start).name.removesuffix(".json")
+        first = next((i for i, run in enumerate(runs) if run["report"] == stem), None)
+        if first is None:
+            parser.error(f"--from {args.start}: no run of that report among the {len(runs)}")
+        groups.append((f" from {stem}", runs[first:]))
+    for label, some in groups:
+        print(f"\n{len(some)} runs{label} | rule | holds (9+ of 10, seeds 0-9) | races finished "
+              "| holds within 5 % of the run's best | fell back")  # fmt: skip
+        for rule, held, finished, near, back in summary(some, args.reports):
+            print(f"{rule:>12} | {held} | {finished}/{10 * len(some)} | {near} | {back}")
     if args.json and not args.saved:
         args.json.write_text(json.dumps(runs, indent=1))
 

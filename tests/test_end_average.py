@@ -249,3 +249,23 @@ def test_end_guard_races_the_mean_as_the_loop_does_and_scores_each_rule(tmp_path
     assert end_guard.choose(more, fewer, same) == {  # the mean holds its races: kept but by rank
         "mean": "tail_average", "mean|final": "tail_average", "mean|best": "tail_average",
         "best of all": "best"}  # fmt: skip
+
+
+def test_end_guard_counts_the_runs_from_a_report_on_apart(tmp_path, monkeypatch, capsys):
+    end_guard = load_benchmark("end_guard")
+    pick = {"model": "best", "finished": 10, "mean_race_time": 90.0}
+    picks = {rule: pick for rule in end_guard.RULES}
+    saved = [{"report": f"{n}-recipe", "run": n, "track": "farm", "picks": picks} for n in "abc"]
+    (tmp_path / "saved.json").write_text(json.dumps(saved))
+    (tmp_path / "none.json").write_text("[]")  # no report: no best to be within 5 % of
+    argv = ["end_guard.py", str(tmp_path / "none.json"), "--saved", str(tmp_path / "saved.json")]
+    monkeypatch.setattr("sys.argv", [*argv, "--from", "b-recipe"])
+    end_guard.main()
+    out = capsys.readouterr().out
+    assert "\n3 runs | rule" in out and "\n2 runs from b-recipe | rule" in out
+    assert out.count("best of all | 3 | 30/30 | 0") == 1
+    assert out.count("best of all | 2 | 20/20 | 0") == 1
+    monkeypatch.setattr("sys.argv", [*argv, "--from", "d-recipe"])
+    with pytest.raises(SystemExit) as stop:
+        end_guard.main()
+    assert stop.value.code == 2 and "no run of that report" in capsys.readouterr().err
