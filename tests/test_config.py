@@ -213,7 +213,7 @@ ONE_COMMAND_MODELS = {
         "env.kwargs=",
         "run.end_average=0",
     ],
-    "drqn-raceway.h5": ["env.track=raceway", "run.seed=11"],
+    "drqn-raceway.h5": ["env.track=raceway", "run.seed=15"],
 }
 
 

@@ -122,7 +122,7 @@ def runs_export(
             metavar="CHECKPOINT",
             show_default="the run's latest",
             help="Which checkpoint file (RUN/checkpoints/best for the run's model: its best "
-            "evaluated checkpoint, or with run.end_average the mean it ended with).",
+            "evaluated checkpoint, or with run.end_average the mean where it ranked first).",
         ),
     ] = None,
     average: Annotated[
