@@ -121,7 +121,7 @@ def summary(runs: list[dict], races: int) -> list[tuple]:
         picks = [run["picks"][str(n)] for run in runs if str(n) in run["picks"]]
         times = [p["mean_race_time"] for p in picks if holds(p, races)]
         out.append((n, sum(holds(p, races) for p in picks), sum(p["finished"] for p in picks),
-                    len(picks), statistics.median(times) if times else None))  # fmt: skip
+                    len(picks), round(statistics.median(times), 2) if times else None))  # fmt: skip
     return out
 
 
