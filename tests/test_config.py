@@ -156,6 +156,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert (mountain.replay.seq_len, mountain.replay.burn_in, mountain.learner.n_step) == (16, 4, 5)
     assert mountain.model.frame_stack == 4
     assert (mountain.learner.lr_end, mountain.run.end_average) == (1e-5, 4)
+    assert (mountain.run.eval_episodes, farm.run.eval_episodes) == (10, 5)
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
@@ -187,10 +188,17 @@ ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
     # started before run.end_average existed; its mean of the last four was exported after the
-    # run (kartrl runs export --average 4), the file the option writes
-    "drqn-mountain.h5": ["env.track=mountain", "run.seed=5", "run.end_average=0"],
+    # run (kartrl runs export --average 4), the file the option writes; its checkpoints had 5
+    # evaluation races each, as before mountain took 10
+    "drqn-mountain.h5": [
+        "env.track=mountain",
+        "run.seed=5",
+        "run.end_average=0",
+        "run.eval_episodes=5",
+    ],
     # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
-    # steps, four stacked frames, a step size falling to 1e-5 and the mean of the last four
+    # steps, four stacked frames, a step size falling to 1e-5, the mean of the last four and 10
+    # evaluation races
     "drqn-fine-mountain.h5": [
         "env.track=mountain",
         "run.seed=2",
@@ -201,6 +209,7 @@ ONE_COMMAND_MODELS = {
         "model.frame_stack=1",
         "learner.lr_end=5e-5",
         "run.end_average=0",
+        "run.eval_episodes=5",
     ],
     # trained before raceway's settings took a step size falling to 1e-5, the off-road cost and
     # the mean of the last four; its mean was exported after the run (kartrl runs export

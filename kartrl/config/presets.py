@@ -176,6 +176,9 @@ TRACK_SETTINGS = {
         # The finals still flipped: with the step size falling to 1e-5 (not 5e-5) and the mean
         # of the last four checkpoints as the run's model, it finished 9 or 10 of 10 in 6 seeds
         # of 6 (docs/training.md, "Mountain: a step size falling to 1e-5, and the mean ...").
+        # The run's model is picked by 10 evaluation races per checkpoint, not 5: replayed on
+        # 12 mountain runs, the 10-race picks held in 11 where the 5-race picks held in 9
+        # (docs/training.md, "The run's model: whichever ranks first ...").
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
@@ -186,6 +189,7 @@ TRACK_SETTINGS = {
             "learner.lr_decay_steps=800000",
             "learner.lr_end=1e-5",
             "run.end_average=4",
+            "run.eval_episodes=10",
         ),
     },
 }
