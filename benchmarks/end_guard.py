@@ -153,13 +153,19 @@ def summary(runs: list[dict], reports: list[Path]) -> list[tuple]:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def run_arguments(description: str) -> argparse.ArgumentParser:
+    """The options of a script that reads recipe reports and races in their run folders."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("reports", nargs="+", type=Path, help="recipe_report.py JSON files")
     parser.add_argument("--root", type=Path, default=Path("."), help="where the run folders are")
     parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean (K)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="write every figure here")
+    return parser
+
+
+def main() -> None:
+    parser = run_arguments(__doc__.splitlines()[0])
     parser.add_argument("--saved", type=Path, default=None, help="an earlier --json: no racing")
     parser.add_argument("--from", dest="start", default=None, metavar="REPORT",
                         help="also count the runs from this report's first run on (its stem, "

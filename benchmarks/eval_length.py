@@ -22,7 +22,6 @@ runs whose pick holds (9+ of 10), the races they finish and the picks' median ra
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
@@ -37,7 +36,7 @@ from kartrl.runs.summary import tail_average
 from kartrl.train.validation import greedy_evaluation, rank
 
 sys.path.insert(0, str(Path(__file__).parent))
-from end_guard import figures, loop_rows  # noqa: E402
+from end_guard import figures, loop_rows, run_arguments  # noqa: E402
 from recipe_report import holds, race_checkpoint  # noqa: E402
 
 MEAN = "mean"
@@ -126,14 +125,9 @@ def summary(runs: list[dict], races: int) -> list[tuple]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("reports", nargs="+", type=Path, help="recipe_report.py JSON files")
-    parser.add_argument("--root", type=Path, default=Path("."), help="where the run folders are")
+    parser = run_arguments(__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=10, help="evaluation races (N)")
-    parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean (K)")
     parser.add_argument("--races", type=int, default=10, help="races from seeds 0-9")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, default=None, help="write every figure here")
     args = parser.parse_args()
     use_threads(args.threads)
     runs = []
