@@ -60,10 +60,7 @@ def pick(checkpoints: dict[str, dict], mean: dict | None) -> str:
     def key(f: dict) -> tuple[float, float]:
         return rank({"finish_rate": f["finished"] / f["races"], "reward_mean": f["reward"]})
 
-    best = None
-    for name, raced in checkpoints.items():
-        if best is None or key(raced) > key(checkpoints[best]):
-            best = name
+    best = max(checkpoints, key=lambda name: key(checkpoints[name]))  # the first of equals
     return MEAN if mean is not None and key(mean) > key(checkpoints[best]) else best
 
 
