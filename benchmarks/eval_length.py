@@ -1,5 +1,6 @@
 """Would more evaluation races per checkpoint pick a better run's model? The loop's end rule
-replayed on finished runs with ``--episodes N`` races per checkpoint instead of the run's own.
+replayed on finished runs with ``--episodes N`` races per checkpoint instead of the run's own
+(or several lengths at once: ``--episodes 10,20``).
 
 The loop races every checkpoint greedily, ``run.eval_episodes`` (E) times from seeds
 ``run.eval_seed + i`` (1000+), and its end rule (:meth:`kartrl.train.keeper.RunKeeper.end`)
@@ -11,7 +12,8 @@ one, and its races 0 to E-1 of each checkpoint would be the ones in the run's ``
 table. This script races races E to N-1 of every checkpoint (seeds ``eval_seed + E`` on) and
 N of the mean, picks the run's model by the loop's rank with E races and with N, and scores
 both picks on seeds 0-9: from the run's ``recipe_report.py`` row where it raced that model,
-raced here otherwise. A mountain run of 40 checkpoints is 200 more races at N = 10.
+raced here otherwise. A mountain run of 40 checkpoints is 200 more races at N = 10. With
+several lengths, the races up to the longest are raced once and each length takes its first N.
 
     python benchmarks/eval_length.py benchmarks/results/default-raceway-g-recipe.json \\
         --root /work/runs --episodes 10 --json eval-length.json
@@ -22,14 +24,16 @@ runs whose pick holds (9+ of 10), the races they finish and the picks' median ra
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import sys
 import tempfile
+from collections.abc import Sequence
+from itertools import pairwise
 from pathlib import Path
 
 from kartrl.envs.factory import make_env_factory
-from kartrl.evaluate.protocol import races_finished
 from kartrl.machine import use_threads
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.summary import tail_average
@@ -43,13 +47,18 @@ MEAN = "mean"
 """A pick's name for the mean of the run's last checkpoints."""
 
 
+def join(a: dict, b: dict) -> dict:
+    """Two :func:`end_guard.figures` of consecutive races as one: races finished, races, and
+    the mean reward over all of them."""
+    races = a["races"] + b["races"]
+    reward = (a["races"] * a["reward"] + b["races"] * b["reward"]) / races
+    return {"finished": a["finished"] + b["finished"], "races": races, "reward": reward}
+
+
 def combine(first: dict, more: dict) -> dict:
     """The :func:`end_guard.figures` of two evaluation rows' races together (races ``0..a-1``
-    and ``a..a+b-1``): races finished, races, and the mean reward over all of them."""
-    a, b = int(first["episodes"]), int(more["episodes"])
-    reward = (a * float(first["reward_mean"]) + b * float(more["reward_mean"])) / (a + b)
-    return {"finished": races_finished(first) + races_finished(more), "races": a + b,
-            "reward": reward}  # fmt: skip
+    and ``a..a+b-1``)."""
+    return join(figures(first), figures(more))
 
 
 def pick(checkpoints: dict[str, dict], mean: dict | None) -> str:
@@ -77,36 +86,46 @@ def known_results(row: dict) -> dict[str, dict]:
     return known
 
 
-def replay(folder: Path, row: dict, episodes: int, last: int, races: int) -> dict:
+def replay(folder: Path, row: dict, episodes: int | Sequence[int], last: int, races: int) -> dict:
     """One run: the evaluation figures of every checkpoint and of the mean with the run's own
-    E races and with ``episodes``, each length's pick and the pick raced from seeds 0-9."""
+    E races and with each length of ``episodes`` (E itself, or above it), each length's pick and
+    the pick raced from seeds 0-9. Races E to the longest length are raced once, length by
+    length, and each length's figures are the races up to it."""
     store = RunStore.open(folder)
     cfg, track = store.config, row["track"]
     e, seed = cfg.run.eval_episodes, cfg.run.eval_seed
-    if episodes <= e:
-        raise ValueError(f"--episodes {episodes}: the run raced {e} already")
+    lengths = sorted(({episodes} if isinstance(episodes, int) else set(episodes)) - {e})
+    if not lengths or lengths[0] < e:
+        raise ValueError(f"--episodes: the run raced {e} already; give a length above it")
+    bounds = list(pairwise([e, *lengths]))  # each length's races beyond the one before
+
+    def longer(model, first: dict) -> dict[int, dict]:
+        out = {e: figures(first)}
+        for start, end in bounds:
+            more = greedy_evaluation(model, env, end - start, seed + start, 0)
+            out[end] = join(out[start], figures(more))
+        return out
+
     env = make_env_factory(cfg)()
     try:
-        short, long = {}, {}
+        raced = {n: {} for n in (e, *lengths)}  # length -> checkpoint file -> figures
         for loop_row in loop_rows(store):
             path = store.checkpoint_path(int(loop_row["step"]))
-            more = greedy_evaluation(load_checkpoint(path).model, env, episodes - e, seed + e, 0)
-            short[path.name], long[path.name] = figures(loop_row), combine(loop_row, more)
+            for n, f in longer(load_checkpoint(path).model, loop_row).items():
+                raced[n][path.name] = f
         with tempfile.TemporaryDirectory(prefix="kartrl-eval-length-") as tmp:
             mean, _ = tail_average(folder, last, Path(tmp) / "mean.h5")
             model = load_checkpoint(mean).model
-            first = greedy_evaluation(model, env, e, seed, 0)
-            rest = greedy_evaluation(model, env, episodes - e, seed + e, 0)
+            means = longer(model, greedy_evaluation(model, env, e, seed, 0))
     finally:
         env.close()
-    means = {e: figures(first), episodes: combine(first, rest)}
     known, out = known_results(row), {"run": row["run"], "track": track, "picks": {}}
-    for n, raced in ((e, short), (episodes, long)):
-        name = pick(raced, means[n])
+    for n, figs in raced.items():
+        name = pick(figs, means[n])
         if name not in known:  # a checkpoint the report did not race
             known[name] = race_checkpoint(store.checkpoint_dir / name, track, races)
         out["picks"][str(n)] = {"model": name, "evaluation": means[n] if name == MEAN
-                                else raced[name], **known[name]}  # fmt: skip
+                                else figs[name], **known[name]}  # fmt: skip
     return out
 
 
@@ -121,9 +140,25 @@ def summary(runs: list[dict], races: int) -> list[tuple]:
     return out
 
 
+def episode_lengths(text: str) -> tuple[int, ...]:
+    """``--episodes``: one evaluation length or several, comma-separated."""
+    try:
+        out = tuple(int(n) for n in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: whole numbers, comma-separated") from None
+    if min(out) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: lengths of at least 1")
+    return out
+
+
 def main() -> None:
     parser = run_arguments(__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=10, help="evaluation races (N)")
+    parser.add_argument(
+        "--episodes",
+        type=episode_lengths,
+        default=(10,),
+        help="evaluation races (N), or several lengths: 10,20",
+    )
     parser.add_argument("--races", type=int, default=10, help="races from seeds 0-9")
     args = parser.parse_args()
     use_threads(args.threads)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import pytest
 from run_files import load_benchmark
 
@@ -46,14 +48,35 @@ def test_replayed_with_the_runs_own_races_it_picks_what_the_loop_picked(tmp_path
     report = {"run": "r", "track": cfg.env.track,
               "tail_average": {"checkpoint": "mean of 2", **unraced},
               "final": {"checkpoint": "step_00000300.h5", **unraced}}  # fmt: skip
-    run = eval_length.replay(tmp_path / "r", report, episodes=3, last=2, races=1)
+    run = eval_length.replay(tmp_path / "r", report, episodes=(2, 3, 5), last=2, races=1)
     loop = store.best_checkpoint().name  # what RunKeeper.end named
     short = run["picks"]["2"]
     assert short["model"] == (eval_length.MEAN if loop.startswith("mean_last_") else loop)
-    assert short["evaluation"]["races"] == 2 and run["picks"]["3"]["evaluation"]["races"] == 3
+    assert [p["evaluation"]["races"] for p in run["picks"].values()] == [2, 3, 5]
     for p in run["picks"].values():  # raced from seeds 0-9 here where the report had not
         assert {"finished", "mean_race_time"} <= set(p) and p["finished"] in (0, 1)
     with pytest.raises(ValueError, match="raced 2 already"):
+        eval_length.replay(tmp_path / "r", report, episodes=(1, 3), last=2, races=1)
+    with pytest.raises(ValueError, match="raced 2 already"):
         eval_length.replay(tmp_path / "r", report, episodes=2, last=2, races=1)
     rows = eval_length.summary([run], races=1)
-    assert [n for n, *_ in rows] == [2, 3]
+    assert [n for n, *_ in rows] == [2, 3, 5]
+
+
+def test_several_lengths_take_the_first_n_of_the_same_races(tmp_path):
+    cfg = build_config("tiny", ["run.total_steps=200", "run.checkpoint_every=100",
+                                "run.eval_episodes=1", "run.end_average=2"])  # fmt: skip
+    train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "r", cfg))
+    report = {"run": "r", "track": cfg.env.track, "tail_average": {"checkpoint": "mean of 2"}}
+    both = eval_length.replay(tmp_path / "r", report, episodes=(2, 4), last=2, races=1)
+    alone = eval_length.replay(tmp_path / "r", report, episodes=4, last=2, races=1)
+    two_parts, one = both["picks"]["4"], alone["picks"]["4"]  # races 1-3 raced in two parts
+    assert two_parts["model"] == one["model"] and two_parts["finished"] == one["finished"]
+    assert two_parts["evaluation"] == pytest.approx(one["evaluation"])
+    assert both["picks"]["2"]["evaluation"]["races"] == 2
+
+
+def test_lengths_parse_from_a_comma_list():
+    assert eval_length.episode_lengths("10,20") == (10, 20)
+    with pytest.raises(argparse.ArgumentTypeError):
+        eval_length.episode_lengths("10,x")
