@@ -55,12 +55,6 @@ def join(a: dict, b: dict) -> dict:
     return {"finished": a["finished"] + b["finished"], "races": races, "reward": reward}
 
 
-def combine(first: dict, more: dict) -> dict:
-    """The :func:`end_guard.figures` of two evaluation rows' races together (races ``0..a-1``
-    and ``a..a+b-1``)."""
-    return join(figures(first), figures(more))
-
-
 def pick(checkpoints: dict[str, dict], mean: dict | None) -> str:
     """The loop's end rule on evaluation figures: the checkpoint that ranks first (races
     finished, then mean reward; the earlier of equals, as the loop keeps ``best``), or the
@@ -98,6 +92,7 @@ def replay(folder: Path, row: dict, episodes: int | Sequence[int], last: int, ra
     if not lengths or lengths[0] < e:
         raise ValueError(f"--episodes: the run raced {e} already; give a length above it")
     bounds = list(pairwise([e, *lengths]))  # each length's races beyond the one before
+    env = make_env_factory(cfg)()
 
     def longer(model, first: dict) -> dict[int, dict]:
         out = {e: figures(first)}
@@ -106,7 +101,6 @@ def replay(folder: Path, row: dict, episodes: int | Sequence[int], last: int, ra
             out[end] = join(out[start], figures(more))
         return out
 
-    env = make_env_factory(cfg)()
     try:
         raced = {n: {} for n in (e, *lengths)}  # length -> checkpoint file -> figures
         for loop_row in loop_rows(store):

@@ -25,7 +25,7 @@ def test_races_from_seed_e_on_are_the_rest_of_a_longer_evaluation(tmp_path):
     first = greedy_evaluation(model, env, 2, 1000, 0)
     rest = greedy_evaluation(model, env, 2, 1002, 0)
     env.close()
-    joined = eval_length.combine(first, rest)
+    joined = eval_length.join(eval_length.figures(first), eval_length.figures(rest))
     assert (joined["finished"], joined["races"]) == (4 - whole["dnf"], 4)
     assert joined["reward"] == pytest.approx(whole["reward_mean"])
 
