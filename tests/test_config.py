@@ -156,7 +156,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert (mountain.replay.seq_len, mountain.replay.burn_in, mountain.learner.n_step) == (16, 4, 5)
     assert mountain.model.frame_stack == 4
     assert (mountain.learner.lr_end, mountain.run.end_average) == (1e-5, 4)
-    assert (mountain.run.eval_episodes, farm.run.eval_episodes) == (10, 5)
+    assert (mountain.run.eval_episodes, farm.run.eval_episodes) == (20, 5)
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000

@@ -17,8 +17,8 @@ Four presets exist:
     2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and mountain it trains
     longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
     checkpoints as the run's model; on raceway with a cost for each frame off the road; on
-    mountain with sequences of 16, 5-step returns and the last four frames as conv1's input
-    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    mountain with sequences of 16, 5-step returns, the last four frames as conv1's input and
+    20 evaluation races a checkpoint (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -176,8 +176,9 @@ TRACK_SETTINGS = {
         # The finals still flipped: with the step size falling to 1e-5 (not 5e-5) and the mean
         # of the last four checkpoints as the run's model, it finished 9 or 10 of 10 in 6 seeds
         # of 6 (docs/training.md, "Mountain: a step size falling to 1e-5, and the mean ...").
-        # The run's model is picked by 10 evaluation races per checkpoint, not 5: replayed on
-        # 12 mountain runs, the 10-race picks held in 11 where the 5-race picks held in 9
+        # The run's model is picked by 20 evaluation races per checkpoint, not 5: replayed on
+        # 12 mountain runs, 10-race picks held in 11 where 5-race picks held in 9; on 15, the
+        # 20-race picks held in 13 as the 10-race picks did, finishing 144 races of 150 to 142
         # (docs/training.md, "The run's model: whichever ranks first ...").
         "mountain": (
             "learner.gamma=0.97",
@@ -189,7 +190,7 @@ TRACK_SETTINGS = {
             "learner.lr_decay_steps=800000",
             "learner.lr_end=1e-5",
             "run.end_average=4",
-            "run.eval_episodes=10",
+            "run.eval_episodes=20",
         ),
     },
 }
