@@ -46,7 +46,7 @@ from kartrl.train.validation import greedy_evaluation, rank
 
 sys.path.insert(0, str(Path(__file__).parent))
 from end_guard import figures, loop_rows  # noqa: E402
-from eval_length import MEAN, known_results  # noqa: E402
+from eval_length import MEAN, known_results, show  # noqa: E402
 from eval_length import summary as by_length  # noqa: E402
 from recipe_report import race_checkpoint  # noqa: E402
 
@@ -170,10 +170,7 @@ def main() -> None:
     use_threads(args.threads)
     done = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
     runs = study(args.replays, args.root, done, args)
-    print(f"\n{len(runs)} runs | picked by | picks that hold | races finished | "
-          "median race time of those that hold")  # fmt: skip
-    for name, held, finished, count, median in summary(runs, args.races):
-        print(f"{name} | {held} | {finished}/{args.races * count} | {median}")
+    show(summary(runs, args.races), len(runs), args.races, "picked by")
 
 
 if __name__ == "__main__":

@@ -134,6 +134,14 @@ def summary(runs: list[dict], races: int) -> list[tuple]:
     return out
 
 
+def show(rows: list[tuple], runs: int, races: int, label: str) -> None:
+    """Print :func:`summary`'s rows under a header naming what picked (``label``)."""
+    print(f"\n{runs} runs | {label} | picks that hold | races finished | "
+          "median race time of those that hold")  # fmt: skip
+    for n, held, finished, count, median in rows:
+        print(f"{n} | {held} | {finished}/{races * count} | {median}")
+
+
 def episode_lengths(text: str) -> tuple[int, ...]:
     """``--episodes``: one evaluation length or several, comma-separated."""
     try:
@@ -172,10 +180,7 @@ def main() -> None:
                 for n, p in runs[-1]["picks"].items()), flush=True)  # fmt: skip
             if args.json:
                 args.json.write_text(json.dumps(runs, indent=1) + "\n")
-    print(f"\n{len(runs)} runs | evaluation races | picks that hold | races finished | "
-          "median race time of those that hold")  # fmt: skip
-    for n, held, finished, count, median in summary(runs, args.races):
-        print(f"{n} | {held} | {finished}/{args.races * count} | {median}")
+    show(summary(runs, args.races), len(runs), args.races, "evaluation races")
 
 
 if __name__ == "__main__":
