@@ -109,49 +109,53 @@ def scored(pick: dict) -> dict:
     return {"finished": pick["finished"], "mean_race_time": pick["mean_race_time"]}
 
 
-def study(paths: list[Path], root: Path, done: list[dict], args: argparse.Namespace) -> list[dict]:
-    """Every run of the :mod:`eval_length` files ``paths`` whose folder is under ``root`` and
-    whose name matches ``args.match``, replayed (those in ``done`` kept as they are)."""
-    out = list(done)
-    seen = {r["run"] for r in done}
+def to_replay(paths: list[Path], root: Path, match: str, seen: set[str]):
+    """Each run of the :mod:`eval_length` files ``paths`` whose folder is under ``root``, whose
+    name matches ``match`` and is not in ``seen``: ``(folder, run, known)``, ``known`` its
+    results from seeds 0-9 already raced (its report's and the replayed picks'), by file name."""
     for path in paths:
         for run in json.loads(path.read_text()):
             folder = root / run["run"]
-            if run["run"] in seen or not fnmatch.fnmatch(run["run"], args.match):
+            if run["run"] in seen or not fnmatch.fnmatch(run["run"], match):
                 continue
             if not (folder / "checkpoints").is_dir():
                 print(f"{run['run']}: no folder under {root}, left out", flush=True)
                 continue
             report = json.loads((path.parent / f"{run['report']}.json").read_text())
-            row = next(r for r in report if r["run"] == run["run"])
-            known = known_results(row)
+            known = known_results(next(r for r in report if r["run"] == run["run"]))
             for p in run["picks"].values():
                 known.setdefault(p["model"], scored(p))
-            again = replay(folder, run, known, args.candidates, args.rerace, args.seed,
-                           args.last, args.races)  # fmt: skip
-            picks = {n: {"model": p["model"], **scored(p)} for n, p in run["picks"].items()}
-            picks[RERACE] = {"model": again["pick"]["model"], **scored(again["pick"])}
-            out.append({"report": run["report"], "run": run["run"], "track": run["track"],
-                        "shortlist": again["shortlist"], "picks": picks})  # fmt: skip
-            seen.add(run["run"])
-            print(f"{run['run']}: " + ", ".join(
-                f"{c['model']} {c['evaluation']['finished']}/{c['evaluation']['races']} -> "
-                f"{c['held_out']['finished']}/{c['held_out']['races']}"
-                for c in again["shortlist"]) + "; " + "; ".join(
-                f"{n} -> {p['model']} {p['finished']}/{args.races}" for n, p in picks.items()),
-                flush=True)  # fmt: skip
-            if args.json:
-                args.json.write_text(json.dumps(out, indent=1) + "\n")
+            yield folder, run, known
+
+
+def study(paths: list[Path], root: Path, done: list[dict], args: argparse.Namespace) -> list[dict]:
+    """Every run of :func:`to_replay`, replayed (those in ``done`` kept as they are)."""
+    out = list(done)
+    for folder, run, known in to_replay(paths, root, args.match, {r["run"] for r in done}):
+        again = replay(folder, run, known, args.candidates, args.rerace, args.seed,
+                       args.last, args.races)  # fmt: skip
+        picks = {n: {"model": p["model"], **scored(p)} for n, p in run["picks"].items()}
+        picks[RERACE] = {"model": again["pick"]["model"], **scored(again["pick"])}
+        out.append({"report": run["report"], "run": run["run"], "track": run["track"],
+                    "shortlist": again["shortlist"], "picks": picks})  # fmt: skip
+        print(f"{run['run']}: " + ", ".join(
+            f"{c['model']} {c['evaluation']['finished']}/{c['evaluation']['races']} -> "
+            f"{c['held_out']['finished']}/{c['held_out']['races']}"
+            for c in again["shortlist"]) + "; " + "; ".join(
+            f"{n} -> {p['model']} {p['finished']}/{args.races}" for n, p in picks.items()),
+            flush=True)  # fmt: skip
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=1) + "\n")
     return out
 
 
-def summary(runs: list[dict], races: int) -> list[tuple]:
-    """Per way of picking (the loop's own lengths, then the re-race): runs, picks that hold
+def summary(runs: list[dict], races: int, extra: str = RERACE) -> list[tuple]:
+    """Per way of picking (the loop's own lengths, then ``extra``): runs, picks that hold
     (9+ in 10), races they finish, the median race time of those that hold."""
-    rows = by_length([{"picks": {n: p for n, p in r["picks"].items() if n != RERACE}}
+    rows = by_length([{"picks": {n: p for n, p in r["picks"].items() if n != extra}}
                       for r in runs], races)  # fmt: skip
-    again = by_length([{"picks": {"0": r["picks"][RERACE]}} for r in runs], races)
-    return [(str(n), *rest) for n, *rest in rows] + [(RERACE, *again[0][1:])]
+    again = by_length([{"picks": {"0": r["picks"][extra]}} for r in runs], races)
+    return [(str(n), *rest) for n, *rest in rows] + [(extra, *again[0][1:])]
 
 
 def main() -> None:

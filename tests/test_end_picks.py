@@ -1,9 +1,11 @@
-"""``benchmarks/end_rerace.py``: the loop's top checkpoints re-raced on held-out seeds."""
+"""``benchmarks/end_rerace.py`` and ``end_window.py``: the loop's end pick made other ways, the
+loop's top checkpoints re-raced on held-out seeds, or each ranked with its neighbours."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import pytest
 from run_files import load_benchmark
@@ -15,6 +17,7 @@ from kartrl.train import train
 from kartrl.train.validation import greedy_evaluation
 
 end_rerace = load_benchmark("end_rerace")
+end_window = load_benchmark("end_window")
 MEAN = end_rerace.MEAN
 
 
@@ -97,3 +100,37 @@ def test_runs_already_in_the_json_are_kept_not_raced_again(replays, tmp_path, mo
     monkeypatch.setattr(end_rerace, "replay", no_racing)
     assert end_rerace.study([path], root, first, options(json=out)) == first
     assert end_rerace.study([path], root, [], options(match="other*")) == []
+
+
+def test_the_window_pick_pools_each_checkpoints_neighbours_and_the_mean_only_above():
+    loop = {"a.h5": raced(5, 9.0), "b.h5": raced(2, 1.0), "c.h5": raced(5, 1.0),
+            "d.h5": raced(5, 1.0), "e.h5": raced(4, 1.0)}  # fmt: skip
+    # alone, a.h5 ranks first (5 of 5, the highest reward); with neighbours, c.h5 and d.h5
+    # (12 and 14 of 15) beat a.h5 (7 of 10): d.h5, whose neighbours finish most
+    assert end_window.window_pick(loop, raced(0, 0.0), 1) == "a.h5"
+    assert end_window.window_pick(loop, raced(0, 0.0), 3) == "d.h5"
+    assert end_window.window_pick(loop, raced(5, 1.0), 3) == "d.h5"  # a tie keeps the checkpoint
+    assert end_window.window_pick(loop, raced(5, 1.5), 3) == MEAN
+    even = {"a.h5": raced(5, 1.0), "b.h5": raced(5, 1.0), "c.h5": raced(5, 1.0)}
+    assert end_window.window_pick(even, raced(0, 0.0), 5) == "a.h5"  # the earlier of equals
+
+
+def test_the_window_replay_picks_scores_and_resumes(replays, tmp_path, monkeypatch, capsys):
+    root, path = replays
+    out = tmp_path / "window.json"
+    argv = ["end_window.py", str(path), "--root", str(root), "--races", "1", "--last", "2",
+            "--json", str(out)]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    end_window.main()
+    [run] = json.loads(out.read_text())
+    pick = run["picks"][end_window.WINDOW]
+    assert set(run["picks"]) == {"2", end_window.WINDOW} and pick["finished"] in (0, 1)
+    assert run["mean"]["races"] == 2  # the mean's own loop races, E = 2
+    assert pick["model"] == MEAN or (root / "r" / "checkpoints" / pick["model"]).exists()
+    monkeypatch.setattr(end_window, "mean_evaluation", lambda *a: 1 / 0)  # resumed: no racing
+    end_window.main()
+    assert json.loads(out.read_text()) == [run]
+    assert "1 runs | picked by" in capsys.readouterr().out
+    monkeypatch.setattr(sys, "argv", [*argv, "--width", "2"])
+    with pytest.raises(SystemExit):
+        end_window.main()
