@@ -158,21 +158,32 @@ def summary(runs: list[dict], races: int, extra: str = RERACE) -> list[tuple]:
     return [(str(n), *rest) for n, *rest in rows] + [(extra, *again[0][1:])]
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def replay_arguments(description: str) -> argparse.ArgumentParser:
+    """The options of a script that replays an end pick on the runs of :mod:`eval_length` files."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("replays", nargs="+", type=Path, help="eval_length.py --json files")
     parser.add_argument("--root", type=Path, default=Path("."), help="where the run folders are")
     parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean")
-    parser.add_argument("--candidates", type=int, default=3, help="checkpoints shortlisted (K)")
-    parser.add_argument("--rerace", type=int, default=20, help="held-out races of each (M)")
-    parser.add_argument("--seed", type=int, default=2000, help="the held-out races' first seed")
     parser.add_argument("--races", type=int, default=10, help="races from seeds 0-9")
     parser.add_argument("--match", default="*", help="only the runs whose name matches")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, default=None, help="every figure; kept and resumed")
+    return parser
+
+
+def saved(path: Path | None) -> list[dict]:
+    """The runs of an earlier ``--json`` file, to keep and go on from (none without one)."""
+    return json.loads(path.read_text()) if path and path.exists() else []
+
+
+def main() -> None:
+    parser = replay_arguments(__doc__.splitlines()[0])
+    parser.add_argument("--candidates", type=int, default=3, help="checkpoints shortlisted (K)")
+    parser.add_argument("--rerace", type=int, default=20, help="held-out races of each (M)")
+    parser.add_argument("--seed", type=int, default=2000, help="the held-out races' first seed")
     args = parser.parse_args()
     use_threads(args.threads)
-    done = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
+    done = saved(args.json)
     runs = study(args.replays, args.root, done, args)
     show(summary(runs, args.races), len(runs), args.races, "picked by")
 

@@ -24,7 +24,6 @@ otherwise.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -34,7 +33,7 @@ from kartrl.runs import RunStore
 
 sys.path.insert(0, str(Path(__file__).parent))
 from end_guard import figures, loop_rows, mean_evaluation  # noqa: E402
-from end_rerace import key, scored, summary, to_replay  # noqa: E402
+from end_rerace import key, replay_arguments, saved, scored, summary, to_replay  # noqa: E402
 from eval_length import MEAN, show  # noqa: E402
 from recipe_report import race_checkpoint  # noqa: E402
 
@@ -57,20 +56,13 @@ def window_pick(checkpoints: dict[str, dict], mean: dict, width: int) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("replays", nargs="+", type=Path, help="eval_length.py --json files")
-    parser.add_argument("--root", type=Path, default=Path("."), help="where the run folders are")
-    parser.add_argument("--last", type=int, default=4, help="checkpoints in the mean")
+    parser = replay_arguments(__doc__.splitlines()[0])
     parser.add_argument("--width", type=int, default=3, help="checkpoints in a window (odd)")
-    parser.add_argument("--races", type=int, default=10, help="races from seeds 0-9")
-    parser.add_argument("--match", default="*", help="only the runs whose name matches")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, default=None, help="every figure; kept and resumed")
     args = parser.parse_args()
     if args.width < 1 or args.width % 2 == 0:
         parser.error(f"--width {args.width}: an odd number of checkpoints, 1 or more")
     use_threads(args.threads)
-    runs = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
+    runs = saved(args.json)
     for folder, run, known in to_replay(args.replays, args.root, args.match,
                                         {r["run"] for r in runs}):  # fmt: skip
         store = RunStore.open(folder)
