@@ -42,21 +42,16 @@ from kartrl.envs.factory import make_env_factory
 from kartrl.machine import use_threads
 from kartrl.runs import RunStore, load_checkpoint
 from kartrl.runs.summary import tail_average
-from kartrl.train.validation import greedy_evaluation, rank
+from kartrl.train.validation import greedy_evaluation
 
 sys.path.insert(0, str(Path(__file__).parent))
 from end_guard import figures, loop_rows  # noqa: E402
-from eval_length import MEAN, known_results, show  # noqa: E402
+from eval_length import MEAN, key, known_results, show  # noqa: E402
 from eval_length import summary as by_length  # noqa: E402
 from recipe_report import race_checkpoint  # noqa: E402
 
 RERACE = "re-race"
 """The re-race pick's name among the ways of picking."""
-
-
-def key(f: dict) -> tuple[float, float]:
-    """The loop's rank of evaluation figures: races finished (as a rate), then mean reward."""
-    return rank({"finish_rate": f["finished"] / f["races"], "reward_mean": f["reward"]})
 
 
 def shortlist(checkpoints: dict[str, dict], mean: dict, k: int) -> list[str]:

@@ -33,8 +33,8 @@ from kartrl.runs import RunStore
 
 sys.path.insert(0, str(Path(__file__).parent))
 from end_guard import figures, loop_rows, mean_evaluation  # noqa: E402
-from end_rerace import key, replay_arguments, saved, scored, summary, to_replay  # noqa: E402
-from eval_length import MEAN, show  # noqa: E402
+from end_rerace import replay_arguments, saved, scored, summary, to_replay  # noqa: E402
+from eval_length import MEAN, key, show  # noqa: E402
 from recipe_report import race_checkpoint  # noqa: E402
 
 WINDOW = "window"

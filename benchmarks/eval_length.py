@@ -55,14 +55,15 @@ def join(a: dict, b: dict) -> dict:
     return {"finished": a["finished"] + b["finished"], "races": races, "reward": reward}
 
 
+def key(f: dict) -> tuple[float, float]:
+    """The loop's rank of evaluation figures: races finished (as a rate), then mean reward."""
+    return rank({"finish_rate": f["finished"] / f["races"], "reward_mean": f["reward"]})
+
+
 def pick(checkpoints: dict[str, dict], mean: dict | None) -> str:
     """The loop's end rule on evaluation figures: the checkpoint that ranks first (races
     finished, then mean reward; the earlier of equals, as the loop keeps ``best``), or the
     mean where it ranks above it. ``checkpoints``: file name to figures, oldest first."""
-
-    def key(f: dict) -> tuple[float, float]:
-        return rank({"finish_rate": f["finished"] / f["races"], "reward_mean": f["reward"]})
-
     best = max(checkpoints, key=lambda name: key(checkpoints[name]))  # the first of equals
     return MEAN if mean is not None and key(mean) > key(checkpoints[best]) else best
 
