@@ -68,6 +68,18 @@ def first(order: list[str], raced: dict[str, dict]) -> str:
     return max(order, key=lambda n: (key(raced[n]), -order.index(n)))
 
 
+def loop_figures(store: RunStore) -> dict[str, dict]:
+    """The loop's own evaluation figures of a run's checkpoints, by file name, oldest first."""
+    return {store.checkpoint_path(int(r["step"])).name: figures(r) for r in loop_rows(store)}
+
+
+def with_pick(run: dict, name: str, pick: dict) -> dict:
+    """The replayed picks of an :mod:`eval_length` run and ``pick`` under ``name``, each as its
+    model and its results from seeds 0-9."""
+    picks = {n: {"model": p["model"], **scored(p)} for n, p in run["picks"].items()}
+    return {**picks, name: {"model": pick["model"], **scored(pick)}}
+
+
 def replay(folder: Path, run: dict, known: dict, k: int, m: int, seed: int, last: int,
            races: int) -> dict:  # fmt: skip
     """One run: its shortlist with each candidate's loop figures and its ``m`` held-out races,
@@ -75,7 +87,7 @@ def replay(folder: Path, run: dict, known: dict, k: int, m: int, seed: int, last
     results from seeds 0-9 already raced)."""
     store = RunStore.open(folder)
     cfg = store.config
-    loop = {store.checkpoint_path(int(r["step"])).name: figures(r) for r in loop_rows(store)}
+    loop = loop_figures(store)
     env = make_env_factory(cfg)()
     try:
         with tempfile.TemporaryDirectory(prefix="kartrl-rerace-") as tmp:
@@ -129,8 +141,7 @@ def study(paths: list[Path], root: Path, done: list[dict], args: argparse.Namesp
     for folder, run, known in to_replay(paths, root, args.match, {r["run"] for r in done}):
         again = replay(folder, run, known, args.candidates, args.rerace, args.seed,
                        args.last, args.races)  # fmt: skip
-        picks = {n: {"model": p["model"], **scored(p)} for n, p in run["picks"].items()}
-        picks[RERACE] = {"model": again["pick"]["model"], **scored(again["pick"])}
+        picks = with_pick(run, RERACE, again["pick"])
         out.append({"report": run["report"], "run": run["run"], "track": run["track"],
                     "shortlist": again["shortlist"], "picks": picks})  # fmt: skip
         print(f"{run['run']}: " + ", ".join(

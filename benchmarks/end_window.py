@@ -32,8 +32,15 @@ from kartrl.machine import use_threads
 from kartrl.runs import RunStore
 
 sys.path.insert(0, str(Path(__file__).parent))
-from end_guard import figures, loop_rows, mean_evaluation  # noqa: E402
-from end_rerace import replay_arguments, saved, scored, summary, to_replay  # noqa: E402
+from end_guard import mean_evaluation  # noqa: E402
+from end_rerace import (  # noqa: E402
+    loop_figures,
+    replay_arguments,
+    saved,
+    summary,
+    to_replay,
+    with_pick,
+)
 from eval_length import MEAN, key, show  # noqa: E402
 from recipe_report import race_checkpoint  # noqa: E402
 
@@ -66,13 +73,12 @@ def main() -> None:
     for folder, run, known in to_replay(args.replays, args.root, args.match,
                                         {r["run"] for r in runs}):  # fmt: skip
         store = RunStore.open(folder)
-        loop = {store.checkpoint_path(int(r["step"])).name: figures(r) for r in loop_rows(store)}
+        loop = loop_figures(store)
         mean = mean_evaluation(folder, args.last)
         name = window_pick(loop, mean, args.width)
         if name not in known:  # the mean is always in its report
             known[name] = race_checkpoint(store.checkpoint_dir / name, run["track"], args.races)
-        picks = {n: {"model": p["model"], **scored(p)} for n, p in run["picks"].items()}
-        picks[WINDOW] = {"model": name, **scored(known[name])}
+        picks = with_pick(run, WINDOW, {"model": name, **known[name]})
         runs.append({"report": run["report"], "run": run["run"], "track": run["track"],
                      "mean": mean, "picks": picks})  # fmt: skip
         print(f"{run['run']}: " + "; ".join(
