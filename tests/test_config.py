@@ -157,6 +157,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     assert mountain.model.frame_stack == 4
     assert (mountain.learner.lr_end, mountain.run.end_average) == (1e-5, 4)
     assert (mountain.run.eval_episodes, farm.run.eval_episodes) == (20, 5)
+    assert (mountain.replay.capacity, farm.replay.capacity) == (300_000, 30_000)
     assert (farm.replay.seq_len, farm.learner.n_step, farm.model.frame_stack) == (8, 3, 1)
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
@@ -187,18 +188,10 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
-    # started before run.end_average existed; its mean of the last four was exported after the
-    # run (kartrl runs export --average 4), the file the option writes; its checkpoints had 5
-    # evaluation races each, as before mountain took 10
-    "drqn-mountain.h5": [
-        "env.track=mountain",
-        "run.seed=5",
-        "run.end_average=0",
-        "run.eval_episodes=5",
-    ],
+    "drqn-mountain.h5": ["env.track=mountain", "run.seed=24"],
     # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
-    # steps, four stacked frames, a step size falling to 1e-5, the mean of the last four and 10
-    # evaluation races
+    # steps, four stacked frames, a step size falling to 1e-5, the mean of the last four, 20
+    # evaluation races and a replay of 300k frames
     "drqn-fine-mountain.h5": [
         "env.track=mountain",
         "run.seed=2",
@@ -210,6 +203,7 @@ ONE_COMMAND_MODELS = {
         "learner.lr_end=5e-5",
         "run.end_average=0",
         "run.eval_episodes=5",
+        "replay.capacity=30000",
     ],
     # trained before raceway's settings took a step size falling to 1e-5, the off-road cost and
     # the mean of the last four; its mean was exported after the run (kartrl runs export

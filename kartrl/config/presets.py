@@ -17,8 +17,9 @@ Four presets exist:
     2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and mountain it trains
     longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
     checkpoints as the run's model; on raceway with a cost for each frame off the road; on
-    mountain with sequences of 16, 5-step returns, the last four frames as conv1's input and
-    20 evaluation races a checkpoint (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    mountain with sequences of 16, 5-step returns, the last four frames as conv1's input, 20
+    evaluation races a checkpoint and a replay of 300k frames (:data:`TRACK_SETTINGS`, applied
+    under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -180,6 +181,11 @@ TRACK_SETTINGS = {
         # 12 mountain runs, 10-race picks held in 11 where 5-race picks held in 9; on 15, the
         # 20-race picks held in 13 as the 10-race picks did, finishing 144 races of 150 to 142
         # (docs/training.md, "The run's model: whichever ranks first ...").
+        # A replay of 300k frames (not 30k): on fresh seeds 24-26 the run's models held in 3
+        # of 3 (10, 9 and 10 of 10, median 135.36 s) and the last eight checkpoints finished
+        # 199 of 240 races, by a rule written before the runs (docs/training.md, "Mountain: a
+        # replay of 300k frames on fresh seeds 24-26, kept"). It costs RAM (about 2 GB a run)
+        # and a 430 MB replay snapshot at each checkpoint.
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
@@ -191,6 +197,7 @@ TRACK_SETTINGS = {
             "learner.lr_end=1e-5",
             "run.end_average=4",
             "run.eval_episodes=20",
+            "replay.capacity=300000",
         ),
     },
 }
