@@ -272,6 +272,15 @@ def test_tiny_training_losses_per_priority_mode_are_unchanged(mode):
     assert losses[::8] == pytest.approx(TINY_LOSSES[mode], rel=1e-3, abs=0)
 
 
+def test_the_state_holds_the_stores_arrays_so_a_snapshot_copies_no_frames():
+    replay = SequenceReplay(ReplayConfig(capacity=64, seq_len=8, burn_in=4), OBS)
+    fill(replay, 80)
+    state = replay.state_dict()
+    assert np.shares_memory(state["store/obs"], replay.store.obs)
+    for name in ("obs", "hidden", "action", "reward", "episode_id", "step_id"):
+        assert state[f"store/{name}"] is getattr(replay.store, name), name
+
+
 def test_snapshot_keys_are_the_same_for_every_mode_and_old_ones_load():
     for mode in ("uniform", "reward", "td"):
         replay = SequenceReplay(ReplayConfig(capacity=32, priority=mode), OBS)

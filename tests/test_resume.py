@@ -62,6 +62,21 @@ def straight_run(tmp_path_factory):
     return path, result
 
 
+def test_a_resumed_run_lets_go_of_the_snapshot_it_loaded(tmp_path, straight_run):
+    # the resume point holds the snapshot's arrays until the replay has them; kept, a resumed
+    # run would hold its replay twice for as long as it trains
+    path = tmp_path / "run"
+    half = tiny(total=TOTAL // 2)
+    train(half, make_env_factory(half), run=RunStore.create(path, half))
+    store = RunStore.open(path)
+    store.update_config(tiny())
+    point = store.resume_point()
+    assert point.replay_state["store/obs"].shape[0] == tiny().replay.capacity
+    result = train(tiny(), make_env_factory(tiny()), run=store, resume=point)
+    assert result.steps == TOTAL and point.replay_state is None
+    assert_same_run(straight_run[0], path, straight_run[1], result)
+
+
 def test_half_then_resume_equals_straight(tmp_path, straight_run):
     path = tmp_path / "run"
     half = tiny(total=TOTAL // 2)

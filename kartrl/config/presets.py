@@ -184,7 +184,7 @@ TRACK_SETTINGS = {
         # A replay of 300k frames (not 30k): on fresh seeds 24-26 the run's models held in 3
         # of 3 (10, 9 and 10 of 10, median 135.36 s) and the last eight checkpoints finished
         # 199 of 240 races, by a rule written before the runs (docs/training.md, "Mountain: a
-        # replay of 300k frames on fresh seeds 24-26, kept"). It costs RAM (about 2 GB a run)
+        # replay of 300k frames on fresh seeds 24-26, kept"). It costs RAM (about 1.2 GB a run)
         # and a 430 MB replay snapshot at each checkpoint.
         "mountain": (
             "learner.gamma=0.97",

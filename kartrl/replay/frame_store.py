@@ -172,21 +172,26 @@ class FrameStore:
 
     def state_dict(self) -> dict[str, np.ndarray | int | bool | list]:
         """All contents as numpy arrays and plain values (no pickle). One stream's counters
-        are plain numbers, as before streams existed; several streams' are lists."""
+        are plain numbers, as before streams existed; several streams' are lists.
+
+        The arrays are the store's own, not copies (as a torch ``state_dict`` holds the
+        module's tensors): a snapshot written at once needs no second replay in memory, which
+        at mountain's 300k frames is 0.7 GB. Copy them to keep a state past the next
+        :meth:`add`."""
 
         def plain(a: np.ndarray):
             return a.tolist() if self.streams > 1 else a[0].item()
 
         return {
-            "obs": self.obs.copy(),
-            "action": self.action.copy(),
-            "reward": self.reward.copy(),
-            "terminated": self.terminated.copy(),
-            "truncated": self.truncated.copy(),
-            "episode_start": self.episode_start.copy(),
-            "episode_id": self.episode_id.copy(),
-            "step_id": self.step_id.copy(),
-            "hidden": self.hidden.copy(),
+            "obs": self.obs,
+            "action": self.action,
+            "reward": self.reward,
+            "terminated": self.terminated,
+            "truncated": self.truncated,
+            "episode_start": self.episode_start,
+            "episode_id": self.episode_id,
+            "step_id": self.step_id,
+            "hidden": self.hidden,
             "writes": plain(self.writes),
             "episodes": plain(self.episodes),
             "open": plain(self._open),

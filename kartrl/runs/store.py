@@ -69,7 +69,8 @@ def _not_resumable(path: Path, version: int) -> str:
 class ResumePoint:
     """Where a resume starts: a checkpoint with its replay state, or (``checkpoint is None``)
     step 0 of a run killed before its first checkpoint. ``skipped`` says which newer pairs
-    could not be used, and why."""
+    could not be used, and why. The trainer sets ``replay_state`` to ``None`` once the replay
+    holds it."""
 
     def __init__(self, checkpoint: Checkpoint | None, replay_state: dict | None, skipped: list):
         self.checkpoint = checkpoint

@@ -75,6 +75,9 @@ class Session:
         point, notes = self.keeper.begin(self.learner, resume)
         if point is not None and point.checkpoint is not None:
             self.replay.load_state_dict(point.replay_state)
+            # the snapshot's arrays are in the replay now: let go of them, or a resumed run
+            # holds its replay twice for as long as it trains (the caller keeps the point)
+            point.replay_state = None
             self.rng.bit_generator.state = point.checkpoint.rng["numpy"]
             if point.checkpoint.rng["torch"] is not None:
                 torch.set_rng_state(point.checkpoint.rng["torch"])
