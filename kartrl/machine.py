@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 __all__ = [
+    "available_memory",
     "compute_platform",
     "describe_platform",
     "describe_threads",
@@ -111,3 +112,16 @@ def _processor() -> str:
         except OSError:
             pass
     return platform.processor() or platform.machine() or "unknown"
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new process without swapping (``MemAvailable`` in
+    ``/proc/meminfo``); ``None`` where that is not known (not Linux, or an old kernel)."""
+    try:
+        with open("/proc/meminfo", encoding="ascii", errors="replace") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None

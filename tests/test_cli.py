@@ -99,6 +99,27 @@ def test_train_bad_input_leaves_no_run_behind(tmp_path):
         assert not run.exists()
 
 
+def test_train_refuses_a_replay_larger_than_the_free_memory_before_a_step(tmp_path, monkeypatch):
+    import kartrl.train.start as start
+
+    monkeypatch.setattr(start, "available_memory", lambda: 2**30)  # 1 GiB free
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--run-dir", str(run),
+                                 "--set", "replay.capacity=1000000"])  # fmt: skip
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
+    assert "replay.capacity=1,000,000 frames of 36x36 need 1.25 GiB" in result.output
+    assert "1.00 GiB available" in result.output and not run.exists()
+    # a resume is refused the same way, and the run stays as it was
+    args = ["train", "--preset", "tiny", "--steps", "120", "--checkpoint-every", "60"]
+    monkeypatch.setattr(start, "available_memory", lambda: None)  # unknown: not checked
+    assert runner.invoke(app, [*args, "--run-dir", str(run), "--steps", "60"]).exit_code == 0
+    before = (run / "run.h5").read_bytes()
+    monkeypatch.setattr(start, "available_memory", lambda: 1024)
+    result = runner.invoke(app, ["train", "--resume", str(run), "--steps", "120"])
+    assert result.exit_code == 2 and "need" in result.output and "available" in result.output
+    assert (run / "run.h5").read_bytes() == before
+
+
 def test_train_init_from_starts_from_a_checkpoints_network(tmp_path):
     import torch
 

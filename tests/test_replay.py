@@ -8,6 +8,7 @@ import pytest
 from kartrl.config import ReplayConfig, build_config
 from kartrl.progress import RecordingProgress
 from kartrl.replay import FrameStore, SequenceReplay, SequenceSampler, SumTree
+from kartrl.replay.buffer import replay_bytes
 from kartrl.replay.priorities import PRIORITIES, PriorityRule, TDPriority
 
 OBS = (4, 4)
@@ -279,6 +280,17 @@ def test_the_state_holds_the_stores_arrays_so_a_snapshot_copies_no_frames():
     assert np.shares_memory(state["store/obs"], replay.store.obs)
     for name in ("obs", "hidden", "action", "reward", "episode_id", "step_id"):
         assert state[f"store/{name}"] is getattr(replay.store, name), name
+
+
+@pytest.mark.parametrize("initial_state", ["zero", "stored"])
+def test_replay_bytes_are_what_a_replay_allocates(initial_state):
+    cfg = ReplayConfig(capacity=300, seq_len=8, burn_in=4, initial_state=initial_state)
+    replay = SequenceReplay(cfg, (6, 10), hidden_size=16, streams=3)
+    store, sampler = replay.store, replay.sampler
+    held = sum(a.nbytes for a in vars(store).values() if isinstance(a, np.ndarray)
+               and a.shape[:1] == (store.capacity,))  # fmt: skip
+    held += sampler.valid.nbytes + sampler.tree._tree.nbytes
+    assert replay_bytes(cfg, (6, 10), hidden_size=16) == held
 
 
 def test_snapshot_keys_are_the_same_for_every_mode_and_old_ones_load():

@@ -14,7 +14,7 @@ from kartrl.replay.sampler import SequenceSampler
 if TYPE_CHECKING:
     from kartrl.config import ReplayConfig
 
-__all__ = ["SequenceReplay"]
+__all__ = ["SequenceReplay", "replay_bytes"]
 
 
 class SequenceReplay:
@@ -147,3 +147,17 @@ class SequenceReplay:
         self.sampler.load_state_dict(
             {k[len("sampler/") :]: v for k, v in state.items() if k.startswith("sampler/")}
         )
+
+
+def replay_bytes(cfg: ReplayConfig, obs_shape: tuple[int, int], hidden_size: int = 0) -> int:
+    """The bytes a :class:`SequenceReplay` of ``cfg`` holds once full, without allocating it:
+    every slot's frame and step data (:class:`FrameStore`, the LSTM state too when
+    ``cfg.initial_state == "stored"``), its validity flag and the priority tree's nodes."""
+    frames = cfg.capacity
+    hidden = hidden_size if cfg.initial_state == "stored" else 0
+    per_slot = int(np.prod(obs_shape))  # the frame, uint8
+    per_slot += 8 + 4 + 3 + 8 + 8  # action int64, reward float32, 3 flags, episode and step ids
+    per_slot += 2 * hidden * 2  # (h, c) as float16
+    per_slot += 1  # the sampler's validity flag
+    tree = 2 * (1 << max(0, (frames - 1).bit_length())) * 8  # the sum tree's float64 nodes
+    return frames * per_slot + tree

@@ -22,14 +22,15 @@ from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.factory import make_env_factory
 from kartrl.envs.registry import env_label, parse_env
 from kartrl.errors import KartrlError
-from kartrl.machine import resolve_device
+from kartrl.machine import available_memory, resolve_device
+from kartrl.replay.buffer import replay_bytes
 from kartrl.runs import RunStore, resolve_checkpoint
 from kartrl.runs.errors import RunError
 from kartrl.runs.lock import RunLock
 from kartrl.runs.store import ResumePoint
 from kartrl.train.warm_start import load_warm_start
 
-__all__ = ["RunStart", "new_run", "resume_run", "run_label"]
+__all__ = ["RunStart", "check_memory", "new_run", "resume_run", "run_label"]
 
 
 @dataclass
@@ -71,6 +72,22 @@ def _changes(**given) -> list[str]:
 
 
 RAY_HINT = "pip install 'kartrl[ray]'"
+
+
+def check_memory(cfg: Config, available: int | None = None) -> None:
+    """The replay must fit in the memory this machine has free (``available`` bytes, default
+    :func:`kartrl.machine.available_memory`; not checked where that is unknown). Its arrays are
+    zeros the system hands out as they are written, so a replay too large would not fail here
+    but hours later, when it fills; refused now, in one line."""
+    available = available_memory() if available is None else available
+    need = replay_bytes(cfg.replay, cfg.obs_shape, cfg.model.lstm_hidden)
+    if available is not None and need > available:
+        h, w = cfg.obs_shape
+        raise KartrlError(
+            f"replay.capacity={cfg.replay.capacity:,} frames of {h}x{w} need "
+            f"{need / 2**30:.2f} GiB and this machine has {available / 2**30:.2f} GiB "
+            "available: free memory, or give a smaller replay (--set replay.capacity=N)"
+        )
 
 
 def check_ray(cfg: Config) -> None:
@@ -115,6 +132,7 @@ def new_run(
         sets.append(f"run.init_from={resolve_checkpoint(init_from)}")
     cfg = build_config(preset, sets)
     check_ray(cfg)
+    check_memory(cfg)
     probe = make_env_factory(cfg)()  # a missing adapter or bad kwargs fail here, not later
     n_actions = getattr(probe.action_space, "n", None)
     probe.close()
@@ -165,6 +183,7 @@ def resume_run(
                                                  device=device, threads=threads))  # fmt: skip
     resolve_device(cfg.run.device)
     check_ray(cfg)
+    check_memory(cfg)
     lock = RunLock(folder).acquire()
     try:
         done = store.progress()
