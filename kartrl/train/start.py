@@ -176,6 +176,7 @@ def resume_run(
     Raises:
         RunError: not a run, held by a live trainer, or nothing to resume from.
         ValueError: a bad change.
+        KartrlError: its replay does not fit in the memory available.
     """
     folder = Path(folder)
     store = RunStore.open(folder)
@@ -183,7 +184,6 @@ def resume_run(
                                                  device=device, threads=threads))  # fmt: skip
     resolve_device(cfg.run.device)
     check_ray(cfg)
-    check_memory(cfg)
     lock = RunLock(folder).acquire()
     try:
         done = store.progress()
@@ -192,6 +192,7 @@ def resume_run(
         if done >= cfg.run.total_steps:
             lock.release()
             return None
+        check_memory(cfg)  # a finished run needs no replay
         point = store.resume_point()  # read once: a damaged run fails here, unchanged
         if cfg != store.config:
             store.update_config(cfg)
