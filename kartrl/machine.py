@@ -20,6 +20,7 @@ import torch
 
 __all__ = [
     "available_memory",
+    "bytes_text",
     "compute_platform",
     "describe_platform",
     "describe_threads",
@@ -125,3 +126,8 @@ def available_memory() -> int | None:
     except (OSError, ValueError, IndexError):
         pass
     return None
+
+
+def bytes_text(n: int) -> str:
+    """``n`` bytes for a message: GiB from a quarter of one, MiB below."""
+    return f"{n / 2**30:.2f} GiB" if n >= 2**28 else f"{n / 2**20:.1f} MiB"

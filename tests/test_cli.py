@@ -109,6 +109,10 @@ def test_train_refuses_a_replay_larger_than_the_free_memory_before_a_step(tmp_pa
     assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1
     assert "replay.capacity=1,000,000 frames of 36x36 need 1.25 GiB" in result.output
     assert "1.00 GiB available" in result.output and not run.exists()
+    monkeypatch.setattr(start, "available_memory", lambda: 100 * 2**10)  # small ones in MiB
+    result = runner.invoke(app, ["train", "--preset", "tiny", "--run-dir", str(run)])
+    assert result.exit_code == 2 and not run.exists()
+    assert "need 0.5 MiB and this machine has 0.1 MiB available" in result.output
     # a resume is refused the same way, and the run stays as it was
     args = ["train", "--preset", "tiny", "--steps", "120", "--checkpoint-every", "60"]
     monkeypatch.setattr(start, "available_memory", lambda: None)  # unknown: not checked

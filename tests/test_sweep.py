@@ -214,6 +214,23 @@ def checkpoint_header(run, cfg, step):
     (run / "checkpoints" / "latest").write_text(f"step_{step:08d}.h5\n")
 
 
+def test_replays_that_do_not_fit_at_once_are_refused_before_a_run_starts(tmp_path, monkeypatch):
+    import kartrl.sweep.runner as runner
+    from kartrl.replay.buffer import replay_bytes
+
+    cfg = build_config("tiny", SETS)
+    one = replay_bytes(cfg.replay, cfg.obs_shape, cfg.model.lstm_hidden)
+    monkeypatch.setattr(runner, "available_memory", lambda: int(1.5 * one))
+    folder = tmp_path / "sweep"
+    refused = r"2 run\(s\) at a time need [\d.]+ MiB .*\(--parallel N\)"
+    with pytest.raises(ValueError, match=refused):
+        run_sweep(tiny_spec(seeds=[0]), folder, parallel=2)
+    assert not any(p.is_dir() for p in folder.glob("*/seed-*"))  # nothing started
+    # one at a time fits (the children, without the patch, check their own)
+    result = run_sweep(tiny_spec(seeds=[0], grid={}), folder / "one", parallel=2)
+    assert [r.action for r in result.runs] == ["started"] and result.complete
+
+
 def test_run_states(tmp_path):
     cfg = build_config("tiny", ["run.total_steps=200"])
     assert run_state(tmp_path / "none") == "new"

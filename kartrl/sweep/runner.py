@@ -33,7 +33,10 @@ from pathlib import Path
 from typing import IO, Any
 
 import kartrl
+from kartrl.machine import available_memory, bytes_text
 from kartrl.progress import Progress, StopFlag, should_stop
+from kartrl.replay.buffer import replay_bytes
+from kartrl.runs.errors import RunError
 from kartrl.runs.store import RunStore
 from kartrl.sweep.folder import (
     COMPLETE,
@@ -144,7 +147,8 @@ def run_sweep(
 
     Raises:
         ValueError: a bad spec, another sweep recorded in ``folder`` (only one that extends it
-            is accepted, and said so), or another sweep running there now.
+            is accepted, and said so), another sweep running there now, or replays that do not
+            fit in the memory available ``parallel`` at a time (nothing starts).
     """
     if parallel < 1:
         raise ValueError(f"parallel={parallel}: run at least one at a time")
@@ -157,6 +161,7 @@ def run_sweep(
         if note:
             progress.message(note)
         sweep = _Sweep(plan, folder, parallel, progress, stop, python or sys.executable, poll)
+        sweep.check_memory()
         return sweep.run()
 
 
@@ -245,6 +250,30 @@ class _Sweep:
                 status.state == EMPTY) else ""  # fmt: skip
             command = [python, "-m", "kartrl", "train", "--resume", str(path)]
             self.queue.append(_Job(run, outcome, command, "resumed", note))
+
+    def check_memory(self) -> None:
+        """The replays of the runs that will train at once (the ``parallel`` largest of those
+        to run) must fit together in the memory the machine has available; each child checks
+        only its own, and all of them start at the same time. A run to resume counts with its
+        recorded config, a new one with the plan's."""
+        available = available_memory()
+        if available is None or not self.queue:
+            return
+        needs = []
+        for job in self.queue:
+            try:
+                cfg = (self.plan.config(job.run) if job.action == "started"
+                       else RunStore.open(job.outcome.path).config)  # fmt: skip
+            except RunError:
+                continue  # its child says what is wrong with it
+            needs.append(replay_bytes(cfg.replay, cfg.obs_shape, cfg.model.lstm_hidden))
+        at_once = sorted(needs, reverse=True)[: self.parallel]
+        if sum(at_once) > available:
+            raise ValueError(
+                f"{len(at_once)} run(s) at a time need {bytes_text(sum(at_once))} of replay and "
+                f"this machine has {bytes_text(available)} available: run fewer at a time "
+                "(--parallel N) or give a smaller replay (--set replay.capacity=N)"
+            )
 
     # --- the loop -----------------------------------------------------------------------
     def run(self) -> SweepResult:

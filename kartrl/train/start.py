@@ -22,7 +22,7 @@ from kartrl.envs.adapters import parse_env_kwargs
 from kartrl.envs.factory import make_env_factory
 from kartrl.envs.registry import env_label, parse_env
 from kartrl.errors import KartrlError
-from kartrl.machine import available_memory, resolve_device
+from kartrl.machine import available_memory, bytes_text, resolve_device
 from kartrl.replay.buffer import replay_bytes
 from kartrl.runs import RunStore, resolve_checkpoint
 from kartrl.runs.errors import RunError
@@ -85,8 +85,8 @@ def check_memory(cfg: Config, available: int | None = None) -> None:
         h, w = cfg.obs_shape
         raise KartrlError(
             f"replay.capacity={cfg.replay.capacity:,} frames of {h}x{w} need "
-            f"{need / 2**30:.2f} GiB and this machine has {available / 2**30:.2f} GiB "
-            "available: free memory, or give a smaller replay (--set replay.capacity=N)"
+            f"{bytes_text(need)} and this machine has {bytes_text(available)} available: "
+            "free memory, or give a smaller replay (--set replay.capacity=N)"
         )
 
 
