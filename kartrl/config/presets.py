@@ -18,8 +18,8 @@ Four presets exist:
     longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
     checkpoints as the run's model; on raceway with a cost for each frame off the road; on
     mountain with sequences of 16, 5-step returns, the last four frames as conv1's input, 20
-    evaluation races a checkpoint and a replay of 300k frames (:data:`TRACK_SETTINGS`, applied
-    under any ``--set``).
+    evaluation races a checkpoint, a replay of 300k frames and the off-road cost
+    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -186,6 +186,11 @@ TRACK_SETTINGS = {
         # 199 of 240 races, by a rule written before the runs (docs/training.md, "Mountain: a
         # replay of 300k frames on fresh seeds 24-26, kept"). It costs RAM (about 1.2 GB a run)
         # and a 430 MB replay snapshot at each checkpoint.
+        # A cost for each frame off the road, as raceway's: on fresh seeds 27-29, on top of the
+        # 300k replay, the run's models held in 3 of 3 (9, 10 and 10 of 10, median 130.64 s)
+        # and the last eight checkpoints finished 234 of 240 races, every one holding, by a
+        # rule committed before the runs (docs/plans/both-mountain.md; docs/training.md,
+        # "Mountain: the off-road cost on the 300k default, fresh seeds 27-29, kept").
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
@@ -198,6 +203,7 @@ TRACK_SETTINGS = {
             "run.end_average=4",
             "run.eval_episodes=20",
             "replay.capacity=300000",
+            "env.kwargs=offroad_cost=0.02",
         ),
     },
 }
