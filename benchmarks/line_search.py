@@ -222,8 +222,9 @@ class Search:
         t = self.track.tangent[k.index]
         off = np.stack([k.x, k.y], 1) - self.track.centre[k.index]
         lateral = off[:, 1] * t[:, 0] - off[:, 0] * t[:, 1]  # left of the line > 0
-        cell = (np.floor(lateral / self.lateral_cell).astype(np.int64) * 1000
-                + np.floor(k.speed / self.speed_cell).astype(np.int64))  # fmt: skip
+        speed = np.floor(k.speed / self.speed_cell).astype(np.int64)
+        span = max(1000, 2 * int(np.abs(speed).max()) + 2)  # the lateral bin first, then speed
+        cell = np.floor(lateral / self.lateral_cell).astype(np.int64) * span + speed
         order = np.lexsort((-k.distance, cell))
         first = np.r_[True, cell[order][1:] != cell[order][:-1]]
         start = np.maximum.accumulate(np.where(first, np.arange(len(order)), 0))
