@@ -39,7 +39,6 @@ from pathlib import Path
 import numpy as np
 
 from kartrl.envs.actions import action_set
-from kartrl.envs.kart import make_env
 from kartrl.envs.sim.kart_env import TRACK_WINDOW
 from kartrl.envs.sim.physics import DT, STICK_MAX, KartParams
 from kartrl.envs.sim.track import (
@@ -50,6 +49,7 @@ from kartrl.envs.sim.track import (
     Track,
 )
 from kartrl.evaluate.protocol import race
+from kartrl.visualize.frames import ExpertOnActions
 
 EXPERT_TIMES = {"farm": 78.34, "raceway": 96.67, "mountain": 101.70}
 """The expert's mean race time from seeds 0-9 (``action_limit.py``); the bar is 1.1 times it."""
@@ -258,32 +258,31 @@ class Search:
 
 
 class PlannedDriver:
-    """A race agent that drives a fixed action list per race, in the order the races run."""
+    """A race agent that drives a fixed action list (its last action held, should the race go
+    on past it)."""
 
-    def __init__(self, plans: list[list[int]], actions: str = "paper", frame_skip: int = 4):
-        self.plans, self.actions, self.frame_skip = plans, actions, frame_skip
+    def __init__(self, plan: list[int], actions: str = "paper", frame_skip: int = 4):
+        self.plan, self.actions, self.frame_skip = plan, actions, frame_skip
         self.name = f"line search on the {actions} actions"
-        self.race, self.step = -1, 0
+        self.step = 0
 
     def make_env(self, track: str, render_mode: str | None):
         return search_env(track, self.frame_skip, self.actions, render_mode)
 
     def reset(self, env) -> None:
-        self.race, self.step = self.race + 1, 0
+        self.step = 0
 
     def act(self, obs, info) -> int:
-        plan = self.plans[self.race]
-        action = plan[min(self.step, len(plan) - 1)]
+        action = self.plan[min(self.step, len(self.plan) - 1)]
         self.step += 1
         return action
 
 
 def search_env(track: str, frame_skip: int = 4, actions: str = "paper",
                render_mode: str | None = None):  # fmt: skip
-    """The env the race protocol races the scripted drivers in: a small screen nobody reads,
-    the start jitter on."""
-    return make_env(track, obs_size=(32, 32), frame_skip=frame_skip, action_set=actions,
-                    start_jitter=True, render_mode=render_mode)  # fmt: skip
+    """The env the race protocol races the scripted drivers on an action set in (the expert
+    rounded to the set's): a small screen nobody reads, the start jitter on."""
+    return ExpertOnActions(actions, frame_skip).make_env(track, render_mode)
 
 
 def main() -> None:
@@ -321,7 +320,7 @@ def main() -> None:
                   f"{spent[-1]} s of search", flush=True)  # fmt: skip
         records = []
         for seed, plan in zip(seeds, plans, strict=True):  # each plan races its own seed
-            records.append(race(PlannedDriver([plan], args.actions), track, 1, seed).races[0])
+            records.append(race(PlannedDriver(plan, args.actions), track, 1, seed).races[0])
         times = [r.race_time for r in records if r.finished]
         bar = round(1.1 * EXPERT_TIMES[track], 2)
         mean = round(float(np.mean(times)), 2) if times else None
