@@ -100,9 +100,13 @@ def action_shares(traces: list[Trace], names: list[str]) -> dict[str, float]:
 
 
 def action_names(agent) -> list[str] | None:
-    """The names of a discrete agent's actions: a DRQN's from its config, a plan's own."""
+    """The names of a discrete agent's actions: a DRQN's from its config, a plan's own (None
+    for the others, the supervised model's among them, which steer on the raw controller)."""
     config = getattr(agent, "config", None)
-    name = config.env.action_set if config is not None else getattr(agent, "actions", None)
+    if config is not None:
+        name = getattr(getattr(config, "env", None), "action_set", None)
+    else:
+        name = getattr(agent, "actions", None)
     return action_set(name)[0] if isinstance(name, str) else None
 
 

@@ -42,6 +42,14 @@ def test_a_plan_raced_twice_loses_nothing_and_its_stretches_add_up_to_its_race()
     assert result["driver_times"] == result["search_times"] == [round(float(t.time[-1]), 2)]
 
 
+def test_drivers_on_the_raw_controller_have_no_action_names():
+    from kartrl.evaluate.agents import make_race_agent
+
+    assert time_lost.action_names(make_race_agent("supervised", "farm")) is None
+    assert time_lost.action_names(make_race_agent("expert", "farm")) is None
+    assert time_lost.action_names(make_race_agent("drqn", "farm"))[3] == "straight"
+
+
 def test_a_track_the_search_has_not_driven_is_a_clear_error(tmp_path):
     path = tmp_path / "plans.json"
     path.write_text('{"actions": "paper", "seeds": [0], "tracks": {"farm": {"plans": [[3]]}}}')
