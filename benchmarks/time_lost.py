@@ -1,12 +1,13 @@
 """Where does a driver lose its time? Seconds a lap in each stretch, beside the search's lines.
 
 ``line_search.py`` found, for each race of seeds 0-9, an action list that drives the paper's five
-actions round the track in a time under the issue's bar. This races a driver (the track's shipped
-DRQN unless told otherwise) and those action lists from the same seeds, cuts each lap into
-``--stretches`` equal lengths of centre line, and sums per stretch the seconds each spends there
-a lap (over the race's laps, then the mean over the seeds), with the share of that time off the
-road. A driver that is as fast as the search's lines everywhere but in two stretches has two
-bends to learn, not a lap.
+actions round the track (on average under the issue's bar on every track). This races a driver
+(the track's shipped DRQN unless told otherwise) and those action lists from the same seeds, cuts
+each lap into ``--stretches`` equal lengths of centre line, and sums per stretch the seconds each
+spends there a lap (over the race's laps, then the mean over the seeds; races a driver does not
+finish are left out, their times printed as None), with the share of that time off the road. A
+driver as fast as the search's lines everywhere but in two stretches has two bends to learn, not
+a lap.
 
     python benchmarks/time_lost.py --track raceway --seeds 0-2
     python benchmarks/time_lost.py --track mountain --seeds 0-2 --plot docs/images/lost-mountain.png
@@ -87,7 +88,8 @@ def per_stretch(t: Trace, stretches: int) -> tuple[np.ndarray, np.ndarray]:
     """Seconds a lap spent in each of ``stretches`` equal stretches of the lap, and seconds a lap
     off the road there. Each step's time (from the step before) counts where the step ended."""
     dt = np.diff(t.time, prepend=0.0)
-    where = np.minimum(((t.position % 1.0) * stretches).astype(int), stretches - 1)
+    lap = np.minimum(t.position, t.laps - 1e-9) % 1.0  # the step over the finish: the last lap's
+    where = np.minimum((lap * stretches).astype(int), stretches - 1)
     seconds = np.bincount(where, weights=dt, minlength=stretches) / t.laps
     off = np.bincount(where, weights=dt * t.off_road, minlength=stretches) / t.laps
     return seconds, off
@@ -120,9 +122,12 @@ def plans_for(track: str, path: Path | None = None) -> tuple[str, dict[int, list
 
 
 def compare(driver: list[Trace], search: list[Trace], stretches: int) -> dict:
-    """Mean seconds a lap per stretch for the driver and the search, and their off-road time."""
-    d = [per_stretch(t, stretches) for t in driver]
-    s = [per_stretch(t, stretches) for t in search]
+    """Mean seconds a lap per stretch for the driver and the search, and their off-road time,
+    over the races each finished (an unfinished race has no laps to share its time among)."""
+    if not any(t.finished for t in driver) or not any(t.finished for t in search):
+        raise SystemExit("a driver finished none of its races: there are no laps to compare")
+    d = [per_stretch(t, stretches) for t in driver if t.finished]
+    s = [per_stretch(t, stretches) for t in search if t.finished]
     driver_s, search_s = np.mean([x[0] for x in d], 0), np.mean([x[0] for x in s], 0)
     return {
         "driver": driver_s.round(3).tolist(),

@@ -42,6 +42,23 @@ def test_a_plan_raced_twice_loses_nothing_and_its_stretches_add_up_to_its_race()
     assert result["driver_times"] == result["search_times"] == [round(float(t.time[-1]), 2)]
 
 
+def test_the_step_over_the_finish_counts_in_the_last_stretch_and_dnfs_are_left_out():
+    def one_lap(times, finished=True):
+        return time_lost.Trace(
+            time=np.array(times), position=np.array([0.25, 0.75, 1.0]), off_road=np.zeros(3, bool),
+            xy=np.zeros((3, 2)), actions=np.array([0, 0, 0]), laps=1, finished=finished,
+        )  # fmt: skip
+
+    seconds, _ = time_lost.per_stretch(one_lap([1.0, 2.0, 3.0]), 2)
+    np.testing.assert_allclose(seconds, [1.0, 2.0])  # the finish is the end of stretch 1
+    result = time_lost.compare([one_lap([1.0, 2.0, 3.0]), one_lap([9.0, 30.0, 60.0], False)],
+                               [one_lap([1.0, 1.5, 2.0])], 2)  # fmt: skip
+    assert result["lost"] == [0.0, 1.0]
+    assert result["driver_times"] == [3.0, None]
+    with pytest.raises(SystemExit, match="finished none"):
+        time_lost.compare([one_lap([1.0, 2.0, 3.0], False)], [one_lap([1.0, 1.5, 2.0])], 2)
+
+
 def test_drivers_on_the_raw_controller_have_no_action_names():
     from kartrl.evaluate.agents import make_race_agent
 
