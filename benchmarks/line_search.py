@@ -285,6 +285,14 @@ def search_env(track: str, frame_skip: int = 4, actions: str = "paper",
     return ExpertOnActions(actions, frame_skip).make_env(track, render_mode)
 
 
+def parse_seeds(text: str) -> list[int]:
+    """``0-9`` (a range, both ends in) or ``0,3,7``."""
+    if "-" in text:
+        a, b = (int(s) for s in text.split("-"))
+        return list(range(a, b + 1))
+    return [int(s) for s in text.split(",")]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tracks", default="farm,raceway,mountain")
@@ -295,11 +303,7 @@ def main() -> None:
     parser.add_argument("--speed-cell", type=float, default=1.0, help="m/s")
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
-    if "-" in args.seeds:
-        a, b = (int(s) for s in args.seeds.split("-"))
-        seeds = list(range(a, b + 1))
-    else:
-        seeds = [int(s) for s in args.seeds.split(",")]
+    seeds = parse_seeds(args.seeds)
 
     vectors = action_set(args.actions)[1]
     out = {"actions": args.actions, "per_cell": args.per_cell, "lateral_cell": args.lateral_cell,

@@ -33,7 +33,7 @@ from kartrl.evaluate.agents import make_race_agent
 from kartrl.evaluate.protocol import race
 
 sys.path.insert(0, str(Path(__file__).parent))
-from line_search import PlannedDriver  # noqa: E402
+from line_search import PlannedDriver, parse_seeds  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 PLANS = {"farm": RESULTS / "line-search-paper-farm.json"}
@@ -171,20 +171,13 @@ def plot(track: str, driver: Trace, search: Trace, result: dict, mark: float, ou
             ax.annotate(f"{k}: +{lost:.1f} s", (x, y), fontsize=9, weight="bold",
                         bbox={"boxstyle": "round", "fc": "white", "alpha": 0.8})  # fmt: skip
     total = sum(result["driver"]) - sum(result["search"])
-    ax.set_title(f"{track}: {label} against the search's lines, +{total:.1f} s a lap")
+    ax.set_title(f"{track}: {label} against the search's lines, {total:+.1f} s a lap")
     ax.legend(loc="lower right", fontsize=8)
     ax.set_axis_off()
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)
-
-
-def parse_seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = (int(s) for s in text.split("-"))
-        return list(range(a, b + 1))
-    return [int(s) for s in text.split(",")]
 
 
 def main() -> None:

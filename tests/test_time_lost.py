@@ -67,6 +67,11 @@ def test_drivers_on_the_raw_controller_have_no_action_names():
     assert time_lost.action_names(make_race_agent("drqn", "farm"))[3] == "straight"
 
 
+def test_seeds_are_a_range_or_a_list():
+    assert time_lost.parse_seeds("0-2") == [0, 1, 2]
+    assert time_lost.parse_seeds("4,1") == [4, 1]
+
+
 def test_a_track_the_search_has_not_driven_is_a_clear_error(tmp_path):
     path = tmp_path / "plans.json"
     path.write_text('{"actions": "paper", "seeds": [0], "tracks": {"farm": {"plans": [[3]]}}}')
