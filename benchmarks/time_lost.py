@@ -30,7 +30,7 @@ import numpy as np
 
 from kartrl.envs.actions import action_set
 from kartrl.evaluate.agents import make_race_agent
-from kartrl.evaluate.protocol import race
+from kartrl.evaluate.protocol import run_episode
 
 sys.path.insert(0, str(Path(__file__).parent))
 from line_search import PlannedDriver, parse_seeds  # noqa: E402
@@ -56,21 +56,20 @@ class Trace:
 
 
 def trace(agent, track: str, seed: int) -> Trace:
-    """Race ``agent`` once from ``seed`` through the race protocol, recording every step."""
+    """Race ``agent`` once from ``seed`` in its own env (the race protocol's episode), recording
+    every step."""
     rows: list[dict] = []
     actions: list = []
-    act = agent.act
 
-    def recording(obs, info):
-        action = act(obs, info)
+    def keep(obs, action, reward, info):
         actions.append(action)
-        return action
+        rows.append(info)
 
-    agent.act = recording
+    env = agent.make_env(track, None)
     try:
-        record = race(agent, track, 1, seed, on_step=lambda i, info: rows.append(info)).races[0]
+        record = run_episode(agent, env, seed, on_step=keep)
     finally:
-        agent.act = act
+        env.close()
     laps = int(rows[0]["laps"])
     discrete = all(np.ndim(a) == 0 for a in actions)
     return Trace(
