@@ -1,4 +1,5 @@
-"""What the actor stores: terminal flags for finishes and stalls, clipped rewards."""
+"""What the actor stores: terminal flags for finishes and stalls, clipped rewards; how it
+explores: held random actions (εz-greedy), their lengths, their end and their resume."""
 
 import gymnasium as gym
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 from kartrl.config import build_config
 from kartrl.model import build_model
 from kartrl.train.actor import Actor
+from kartrl.train.policy import HeldExploration, hold_lengths
 
 
 class Finishes(gym.Env):
@@ -128,3 +130,85 @@ def test_n_vectorized_envs_store_exactly_what_n_single_actors_store():
         mine = [(r["reward"], r["length"], r["landmarks"]) for r in rows if r["env"] == i]
         theirs = [(r["reward"], r["length"], r["landmarks"]) for r in single_rows[i]]
         assert mine == theirs and len(mine) >= 2
+
+
+def test_hold_lengths_follow_the_cut_zeta_distribution():
+    p = hold_lengths(2.0, 4)
+    assert p == pytest.approx(np.array([1, 1 / 4, 1 / 9, 1 / 16]) / (1 + 1 / 4 + 1 / 9 + 1 / 16))
+    assert hold_lengths(0.0, 5) == pytest.approx(np.full(5, 0.2))
+    # drawn: the decisions between two fresh draws, at epsilon 1 (every fresh choice random)
+    hold, rng, q = (
+        HeldExploration(1, exponent=2.0, longest=10),
+        np.random.default_rng(3),
+        np.zeros(5),
+    )
+    lengths, actions, run = [], [], 0
+    for _ in range(40_000):
+        fresh = hold.left[0] == 0
+        actions.append(hold.choose(0, q, 1.0, rng))
+        if fresh and run:
+            lengths.append(run)
+        run = 1 if fresh else run + 1
+        if not fresh:
+            assert actions[-1] == actions[-2]  # a held decision takes the same action again
+    seen = np.bincount(lengths, minlength=11)[1:] / len(lengths)
+    assert np.abs(seen - hold_lengths(2.0, 10)).max() < 0.01, seen
+    assert np.bincount(actions, minlength=5) / len(actions) == pytest.approx(
+        np.full(5, 0.2), abs=0.02
+    )
+
+
+def test_a_hold_is_greedy_at_epsilon_0_and_one_decision_at_longest_1():
+    rng, q = np.random.default_rng(0), np.array([0.0, 3.0, 1.0])
+    assert HeldExploration(1, longest=8).choose(0, q, 0.0, rng) == 1
+    one = HeldExploration(1, longest=1)
+    for _ in range(50):
+        one.choose(0, q, 1.0, rng)
+        assert one.left[0] == 0
+
+
+def test_an_episode_end_drops_the_hold():
+    cfg = build_config("tiny")
+    model = build_model(cfg.obs_shape, 3, cfg.model)
+    actor = Actor(Finishes(), model, Recorder(), np.random.default_rng(0), cfg.obs_shape,
+                  hold_longest=50, hold_exponent=0.0)  # fmt: skip
+    holds = []
+    for _ in range(3):
+        actor.step(1.0)
+        holds.append(int(actor.hold.left[0]))
+    assert holds[0] > 0 and holds[-1] == 0  # held while the episode ran, dropped at its end
+
+
+class ActionRecorder(Recorder):
+    def add(self, obs, action, reward, terminated, truncated, episode_start, hidden=None, stream=0):
+        self.steps.append(action)
+
+
+def test_a_resumed_actor_goes_on_with_the_action_it_held():
+    """An actor frozen halfway through a hold and loaded into a fresh one takes the same actions
+    from there as the one that went on: the hold is part of the acting state."""
+    from kartrl.envs.factory import make_env_factory
+    from kartrl.train.actor import make_vector_env
+
+    cfg = build_config("tiny")
+    factory, model = make_env_factory(cfg), build_model(cfg.obs_shape, 5, cfg.model)
+
+    def actor(replay):
+        rngs = [np.random.default_rng(7 + i) for i in range(2)]
+        return Actor(make_vector_env(factory, 2), model, replay, rngs, cfg.obs_shape,
+                     hold_longest=30, hold_exponent=0.0)  # fmt: skip
+
+    first = actor(ActionRecorder())
+    first.reset(seeds=[1, 2])
+    for _ in range(9):
+        first.step(0.5)
+    state = first.state_dict()
+    assert state["in_episode"] == [True, True] and max(state["hold_left"]) > 0
+    second = actor(ActionRecorder())
+    second.load_state_dict(state)
+    before = len(first.replay.steps)
+    for _ in range(25):
+        first.step(0.5)
+        second.step(0.5)
+    assert first.replay.steps[before:] == second.replay.steps
+    assert len(set(second.replay.steps)) > 1

@@ -118,6 +118,8 @@ def test_the_old_train_section_still_reads():
         "run.keep_checkpoints=0",
         "learner.rmsprop_alpha=1",
         "env.kind=nosuchenv",
+        "explore.hold_longest=0",
+        "explore.hold_exponent=-1",
     ],
 )
 def test_out_of_range_values_are_refused_naming_the_field(override):

@@ -88,6 +88,19 @@ def test_half_then_resume_equals_straight(tmp_path, straight_run):
     assert_same_run(straight_run[0], path, straight_run[1], result)
 
 
+def test_half_then_resume_equals_straight_with_held_random_actions(tmp_path):
+    # εz-greedy: the checkpoint at 60 falls inside an episode, and at these rates inside holds
+    hold = ["explore.hold_longest=20", "explore.hold_exponent=0"]
+    cfg, half = tiny().with_overrides(hold), tiny(total=TOTAL // 2).with_overrides(hold)
+    straight = train(cfg, make_env_factory(cfg), run=RunStore.create(tmp_path / "a", cfg))
+    train(half, make_env_factory(half), run=RunStore.create(tmp_path / "b", half))
+    store = RunStore.open(tmp_path / "b")
+    assert any(store.resume_point().checkpoint.actor["hold_left"])
+    store.update_config(cfg)
+    result = train(cfg, make_env_factory(cfg), run=store, resume=True)
+    assert_same_run(tmp_path / "a", tmp_path / "b", straight, result)
+
+
 def test_sigkill_while_writing_a_snapshot_resumes_from_the_last_complete_one(
     tmp_path, straight_run
 ):

@@ -1,17 +1,18 @@
-"""The range and choice checks every DRQN config passes (:class:`kartrl.config.Config` runs them
-on creation, so a bad value fails before anything is built). The choices of ``model.head``,
-``replay.priority`` and ``env.kind`` are their registries', read when checked."""
+"""The checks every DRQN config passes (:class:`kartrl.config.Config` runs them on creation, so a
+bad value fails before anything is built): the range and choice of each field (:data:`RULES`),
+then the settings that must agree across sections (:func:`check_sections`). The choices of
+``model.head``, ``replay.priority`` and ``env.kind`` are their registries', read when checked."""
 
 from __future__ import annotations
 
 import math
 
 from kartrl.config.engine import Rule, choice
-from kartrl.envs.registry import ENV_KINDS
+from kartrl.envs.registry import ENV_KINDS, env_kind
 from kartrl.model.heads import HEADS
 from kartrl.replay.priorities import PRIORITIES
 
-__all__ = ["RULES"]
+__all__ = ["RULES", "check_sections"]
 
 
 def _positive(x) -> bool:
@@ -79,6 +80,8 @@ RULES: tuple[Rule, ...] = (
     Rule("explore.eps_late_end", _unit, "need 0 to 1"),
     Rule("explore.apex_base", _unit, "need 0 to 1"),
     Rule("explore.apex_alpha", _non_negative, "need >= 0"),
+    Rule("explore.hold_longest", lambda x: x >= 1, "need at least 1 (1: no holds)"),
+    Rule("explore.hold_exponent", _non_negative, "need >= 0"),
     Rule("run.total_steps", _positive, "need at least 1"),
     Rule("run.checkpoint_every", _non_negative, "need >= 0 (0: only at the end)"),
     Rule("run.keep_checkpoints", _positive, "need at least 1"),
@@ -93,3 +96,30 @@ RULES: tuple[Rule, ...] = (
     Rule("run.torch_threads", _non_negative, "need >= 0 (0: torch's default)"),
 )
 """Every check a :class:`Config` passes on creation (see :func:`kartrl.config.check_rules`)."""
+
+
+def check_sections(cfg) -> None:
+    """Raise :class:`ValueError` where settings of different sections of ``cfg`` disagree."""
+    r = cfg.replay
+    if cfg.model.frame_stack - 1 > r.burn_in:
+        raise ValueError(
+            f"model.frame_stack={cfg.model.frame_stack} needs replay.burn_in >= "
+            f"{cfg.model.frame_stack - 1}, so every loss step's stack is inside its sequence"
+        )
+    if not 0 <= r.burn_in <= r.seq_len - 2:
+        raise ValueError(
+            f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
+            "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
+        )
+    streams = cfg.run.num_envs * max(1, cfg.run.actors)
+    if r.capacity < 2 * r.seq_len * streams:
+        raise ValueError(
+            f"replay.capacity={r.capacity} must be at least 2 * seq_len per env stream "
+            f"({streams} streams)"
+        )
+    for name in cfg.env.training_env_kwargs():
+        if not env_kind(cfg.env.kind).stall_rule:
+            raise ValueError(
+                f"env.{name} is for envs with a stall rule (the built-in simulator), "
+                f"not {cfg.env.kind!r}"
+            )

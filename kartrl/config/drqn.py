@@ -7,7 +7,7 @@ A :class:`Config` has six sections, one per part of the system:
 ``model``   the network (:mod:`kartrl.model`)
 ``replay``  sequence replay and priorities (:mod:`kartrl.replay`)
 ``learner`` the TD targets, the loss, the optimiser and how often it updates
-``explore`` epsilon-greedy exploration
+``explore`` epsilon-greedy exploration, optionally with random actions held (εz-greedy)
 ``run``     length, checkpoints, evaluations, warm start, device, seed, threads
 ==========  =====================================================================
 
@@ -38,9 +38,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from kartrl.config.checks import RULES
+from kartrl.config.checks import RULES, check_sections
 from kartrl.config.engine import SectionedConfig, check_rules
-from kartrl.envs.registry import env_kind
 
 __all__ = [
     "LEGACY",
@@ -239,7 +238,8 @@ class LearnerConfig:
 @dataclass
 class ExploreConfig:
     """Epsilon-greedy exploration: linear from ``eps_start`` to ``eps_end`` (then kept, or
-    falling again late in the run), or Ape-X's fixed rate per env.
+    falling again late in the run), or Ape-X's fixed rate per env; a random action is held for
+    one decision, or for several (εz-greedy, :class:`kartrl.train.policy.HeldExploration`).
 
     Attributes:
         eps_start: initial exploration rate.
@@ -254,6 +254,10 @@ class ExploreConfig:
             so some envs explore a lot and others act almost greedily.
         apex_base: the base of those rates.
         apex_alpha: their spread.
+        hold_longest: εz-greedy (Dabney et al. 2021): a random action is held for ``n``
+            decisions, ``n`` from 1 to this many with probability proportional to
+            ``n ** -hold_exponent`` (``1``: plain epsilon-greedy, a new choice every decision).
+        hold_exponent: that distribution's exponent (2 in the paper).
     """
 
     eps_start: float = 1.0
@@ -265,6 +269,8 @@ class ExploreConfig:
     per_env: bool = False
     apex_base: float = 0.4
     apex_alpha: float = 7.0
+    hold_longest: int = 1
+    hold_exponent: float = 2.0
 
 
 @dataclass
@@ -370,29 +376,7 @@ class Config(SectionedConfig):
     def validate(self) -> None:
         """Raise :class:`ValueError` for an out-of-range or inconsistent setting."""
         check_rules(self, RULES)
-        r = self.replay
-        if self.model.frame_stack - 1 > r.burn_in:
-            raise ValueError(
-                f"model.frame_stack={self.model.frame_stack} needs replay.burn_in >= "
-                f"{self.model.frame_stack - 1}, so every loss step's stack is inside its sequence"
-            )
-        if not 0 <= r.burn_in <= r.seq_len - 2:
-            raise ValueError(
-                f"replay.seq_len={r.seq_len}, replay.burn_in={r.burn_in}: need "
-                "0 <= burn_in <= seq_len - 2 (at least one loss step and one target step)"
-            )
-        streams = self.run.num_envs * max(1, self.run.actors)
-        if r.capacity < 2 * r.seq_len * streams:
-            raise ValueError(
-                f"replay.capacity={r.capacity} must be at least 2 * seq_len per env stream "
-                f"({streams} streams)"
-            )
-        for name in self.env.training_env_kwargs():
-            if not env_kind(self.env.kind).stall_rule:
-                raise ValueError(
-                    f"env.{name} is for envs with a stall rule (the built-in simulator), "
-                    f"not {self.env.kind!r}"
-                )
+        check_sections(self)
 
     @property
     def obs_shape(self) -> tuple[int, int]:

@@ -12,7 +12,9 @@ The actor sees the learner only through a policy network it reads (in one proces
 online network itself; in an actor process a copy refreshed with ``load_state_dict``), run in
 eval mode (batch-norm running statistics, see :mod:`kartrl.model`). Each env has its own LSTM
 state, reset to zero at its episode start, and its own exploration generator; the state advances
-on every frame, also when the action is random, so it always summarises the frames seen.
+on every frame, also when the action is random, so it always summarises the frames seen. With
+``hold_longest > 1`` a random action is held for several decisions (εz-greedy,
+:class:`~kartrl.train.policy.HeldExploration`); a hold ends with its episode.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from kartrl.envs.state import get_env_state, set_env_state
 from kartrl.model import DRQN
-from kartrl.train.policy import epsilon_greedy
+from kartrl.train.policy import HeldExploration, epsilon_greedy
 
 __all__ = ["Actor", "StepResult", "as_frame", "make_vector_env"]
 
@@ -97,6 +99,9 @@ class Actor:
             come). The episode's reported reward is always the env's own.
         streams: the replay stream of each env (default ``0 .. N-1``).
         actor_id: written into episode rows (``actor``), with the env's index (``env``).
+        hold_longest: hold each random action for up to this many decisions (``1``: plain
+            epsilon-greedy; ``explore.hold_longest``).
+        hold_exponent: the exponent of the hold lengths' distribution (``explore.hold_exponent``).
     """
 
     def __init__(
@@ -111,6 +116,8 @@ class Actor:
         reward_clip: float = 0.0,
         streams: Sequence[int] | None = None,
         actor_id: int = 0,
+        hold_longest: int = 1,
+        hold_exponent: float = 2.0,
     ):
         if not isinstance(envs, gym.vector.VectorEnv):
             envs = make_vector_env(lambda env=envs: env, 1)
@@ -128,6 +135,9 @@ class Actor:
         self.streams = list(streams) if streams is not None else list(range(self.n))
         self.actor_id = int(actor_id)
         self.n_actions = int(envs.single_action_space.n)
+        self.hold = None  # plain epsilon-greedy: the random stream of runs without holds
+        if hold_longest > 1:
+            self.hold = HeldExploration(self.n, hold_exponent, hold_longest)
         self.obs: np.ndarray | None = None
         self.state = None
         self.episode_start = np.ones(self.n, bool)
@@ -148,6 +158,8 @@ class Actor:
         self.episode_start[:] = True
         self._ep_reward[:] = 0.0
         self._ep_length[:] = 0
+        if self.hold is not None:
+            self.hold.drop()
 
     def _frames(self, obs) -> np.ndarray:
         return np.stack([as_frame(o, self.obs_shape) for o in obs])
@@ -172,7 +184,7 @@ class Actor:
         if self.policy.training:
             self.policy.eval()
         q, self.state = self.policy.step(torch.from_numpy(self.obs).to(self.device), self.state)
-        actions = np.array([epsilon_greedy(q[i], eps[i], self.rngs[i]) for i in range(self.n)])
+        actions = np.array([self._choose(i, q[i], float(eps[i])) for i in range(self.n)])
         obs, rewards, terminated, truncated, infos = self.envs.step(actions)
         result = StepResult(np.asarray(rewards, np.float64))
         for i in range(self.n):
@@ -193,6 +205,11 @@ class Actor:
         self.obs = self._frames(obs)
         return result
 
+    def _choose(self, i: int, q: torch.Tensor, epsilon: float) -> int:
+        if self.hold is None:
+            return epsilon_greedy(q, epsilon, self.rngs[i])
+        return self.hold.choose(i, q, epsilon, self.rngs[i])
+
     def _store(self, i, action, reward, terminated, truncated, info, hidden) -> None:
         stuck = self.stall_is_terminal and truncated and bool(info.get("stalled", False))
         cut = truncated and not stuck
@@ -210,12 +227,14 @@ class Actor:
         self.episode_start[i] = True
         self._ep_reward[i] = 0.0
         self._ep_length[i] = 0
+        if self.hold is not None:
+            self.hold.drop(i)
 
     def state_dict(self) -> dict[str, Any]:
         """What an exact resume needs: each env's state (when the env can be frozen, see
         :mod:`kartrl.envs.state`), its current frame and LSTM state, its episode's running
-        reward and length, and each exploration generator. Arrays stay numpy; the rest is
-        JSON-able. Envs that cannot be frozen start a new episode on resume."""
+        reward and length, each exploration generator and each env's held action. Arrays stay
+        numpy; the rest is JSON-able. Envs that cannot be frozen start a new episode on resume."""
         if self.obs is None:
             return {"in_episode": [False] * self.n, "env": [None] * self.n}
         envs = [get_env_state(env) for env in self.envs.envs]
@@ -230,6 +249,7 @@ class Actor:
             "ep_reward": self._ep_reward.tolist(),
             "ep_length": self._ep_length.tolist(),
             "rngs": [rng.bit_generator.state for rng in self.rngs],
+            **(self.hold.state_dict() if self.hold is not None else {}),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -241,10 +261,14 @@ class Actor:
         self.reset()
         for rng, saved in zip(self.rngs, state.get("rngs", []), strict=False):
             rng.bit_generator.state = saved
+        if self.hold is not None:
+            self.hold.load_state_dict(state)
         for i, (env, inside) in enumerate(zip(self.envs.envs, state["in_episode"], strict=True)):
             if state["env"][i] is not None:
                 set_env_state(env, state["env"][i])
             if not inside:  # between episodes, or an env that cannot be frozen: start anew
+                if self.hold is not None:
+                    self.hold.drop(i)
                 obs, _ = env.reset()
                 self.obs[i] = as_frame(obs, self.obs_shape)
                 continue

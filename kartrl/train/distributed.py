@@ -89,7 +89,9 @@ class ActorWorker:
         first = actor_id * n
         self.actor = Actor(envs, self.model, self.recorder, rngs, cfg.obs_shape,
                            e.stall_is_terminal, e.finish_is_terminal, e.reward_clip,
-                           streams=range(first, first + n), actor_id=actor_id)  # fmt: skip
+                           streams=range(first, first + n), actor_id=actor_id,
+                           hold_longest=cfg.explore.hold_longest,
+                           hold_exponent=cfg.explore.hold_exponent)  # fmt: skip
         self.explore = Exploration(cfg.explore, n, first=first, total=n * cfg.run.actors)
         self.actor.reset(seeds=seed)
 

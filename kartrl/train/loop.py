@@ -79,7 +79,7 @@ def train(
 
         return train_distributed(cfg, env_factory, progress=progress, run=run, stop=stop,
                                  resume=resume)  # fmt: skip
-    e, r, lr = cfg.env, cfg.run, cfg.learner
+    e, r, lr, x = cfg.env, cfg.run, cfg.learner, cfg.explore
     n = r.num_envs
 
     # --- build: envs, then the learner, replay and the rest (session), then the actor ------
@@ -92,7 +92,8 @@ def train(
     learner, replay, report = session.learner, session.replay, session.report
     rngs = [session.rng] if n == 1 else session.rng.spawn(n)  # one env: the loop's generator
     actor = Actor(envs, learner.policy, replay, rngs, cfg.obs_shape,
-                  e.stall_is_terminal, e.finish_is_terminal, e.reward_clip)  # fmt: skip
+                  e.stall_is_terminal, e.finish_is_terminal, e.reward_clip,
+                  hold_longest=x.hold_longest, hold_exponent=x.hold_exponent)  # fmt: skip
 
     # --- start: fresh, from a warm start, or where the run stopped ---------------------------
     point = session.begin(resume)
