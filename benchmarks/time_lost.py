@@ -23,7 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,8 +43,9 @@ PLANS = {"farm": RESULTS / "line-search-paper-farm.json"}
 @dataclass
 class Trace:
     """One race, step by step: the race clock, the position along the race (laps, from 0 to the
-    race's laps), whether the kart was off the road, where it was, and the action it took (an
-    index into its action set; empty for drivers on the raw controller)."""
+    race's laps), whether the kart was off the road, where it was, the action it took (an
+    index into its action set; empty for drivers on the raw controller) and the Q values it
+    chose from (``(steps, actions)``; empty for drivers without them)."""
 
     time: np.ndarray
     position: np.ndarray
@@ -53,6 +54,7 @@ class Trace:
     actions: np.ndarray
     laps: int
     finished: bool
+    q: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 def trace(agent, track: str, seed: int) -> Trace:
@@ -60,10 +62,12 @@ def trace(agent, track: str, seed: int) -> Trace:
     every step."""
     rows: list[dict] = []
     actions: list = []
+    qs: list = []
 
     def keep(obs, action, reward, info):
         actions.append(action)
         rows.append(info)
+        qs.append(getattr(agent, "last_q", None))  # a DRQN's, of the decision just taken
 
     env = agent.make_env(track, None)
     try:
@@ -80,15 +84,21 @@ def trace(agent, track: str, seed: int) -> Trace:
         actions=np.array(actions if discrete else [], np.int64),
         laps=laps,
         finished=record.finished,
+        q=np.array(qs, np.float64) if all(q is not None for q in qs) else np.zeros((0, 0)),
     )
+
+
+def stretch_of(t: Trace, stretches: int) -> np.ndarray:
+    """The stretch (0 .. ``stretches - 1``) of the lap each step of ``t`` ended in."""
+    lap = np.minimum(t.position, t.laps - 1e-9) % 1.0  # the step over the finish: the last lap's
+    return np.minimum((lap * stretches).astype(int), stretches - 1)
 
 
 def per_stretch(t: Trace, stretches: int) -> tuple[np.ndarray, np.ndarray]:
     """Seconds a lap spent in each of ``stretches`` equal stretches of the lap, and seconds a lap
     off the road there. Each step's time (from the step before) counts where the step ended."""
     dt = np.diff(t.time, prepend=0.0)
-    lap = np.minimum(t.position, t.laps - 1e-9) % 1.0  # the step over the finish: the last lap's
-    where = np.minimum((lap * stretches).astype(int), stretches - 1)
+    where = stretch_of(t, stretches)
     seconds = np.bincount(where, weights=dt, minlength=stretches) / t.laps
     off = np.bincount(where, weights=dt * t.off_road, minlength=stretches) / t.laps
     return seconds, off

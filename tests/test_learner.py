@@ -164,6 +164,34 @@ def test_n_step_targets_sum_rewards_up_to_the_sequence_end_or_termination():
     assert torch.equal(one, sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=g))
 
 
+def test_advantage_learning_lowers_the_targets_of_worse_actions_by_alpha_times_their_gap():
+    batch = make_batch()
+    q_target = torch.randn(N, L, A)
+    plain = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=0.9, n_step=3)
+    al = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=0.9, n_step=3,
+                          advantage=0.6)  # fmt: skip
+    here = q_target[:, :-1]
+    taken = here.gather(-1, batch.actions[:, :-1, None])[..., 0]
+    gap = here.max(dim=-1).values - taken
+    assert torch.allclose(plain[:, :-1] - al[:, :-1], 0.6 * gap)
+    assert (gap >= 0).all() and (gap > 0).any() and (gap == 0).any()  # greedy steps unchanged
+    assert (al[:, -1] == 0).all()
+    # in the networks' own values where they hold h(Q): the same gap, after h
+    scaled = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=0.9, rescale=1e-3)
+    both = sequence_targets(torch.zeros(N, L, A), q_target, batch, gamma=0.9, rescale=1e-3,
+                            advantage=0.6)  # fmt: skip
+    assert torch.allclose(scaled[:, :-1] - both[:, :-1], 0.6 * gap)
+
+
+def test_a_learner_with_advantage_learning_updates_and_refuses_alpha_1():
+    cfg = build_config("tiny", ["learner.advantage=0.9"])
+    learner = Learner(cfg, A)
+    result = learner.update(make_batch())
+    assert np.isfinite(result.loss) and result.grad_norm > 0
+    with pytest.raises(ValueError, match=r"learner\.advantage"):
+        build_config("tiny", ["learner.advantage=1"])
+
+
 def test_value_rescaling_is_inverted_exactly_and_shrinks_large_returns():
     from kartrl.train.learner import value_rescale, value_unscale
 

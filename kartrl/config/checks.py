@@ -72,6 +72,7 @@ RULES: tuple[Rule, ...] = (
     Rule("learner.lr_decay_steps", _non_negative, "need >= 0 (0: a constant step size)"),
     Rule("learner.lr_end", lambda x: 0 <= x < math.inf, "need a step size >= 0"),
     Rule("learner.lr_decay_start", _non_negative, "need >= 0 (0: decay from the start)"),
+    Rule("learner.advantage", lambda x: 0 <= x < 1, "need 0 (off) <= alpha < 1"),
     Rule("explore.eps_start", _unit, "need 0 to 1"),
     Rule("explore.eps_end", _unit, "need 0 to 1"),
     Rule("explore.eps_decay_steps", _non_negative, "need >= 0"),

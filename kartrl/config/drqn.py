@@ -210,6 +210,9 @@ class LearnerConfig:
             the shipped models' second stage, trained on at a fifth of the step size.
         lr_end: the step size at the end of that decay.
         lr_decay_start: the env step the decay begins at (``lr`` until then).
+        advantage: advantage learning's ``alpha`` (Bellemare et al. 2016; 0.9 there): each
+            target less ``alpha`` times the target network's gap between the best action and
+            the one taken, which widens the gaps between actions (``0``: off).
     """
 
     learning_starts: int = 2_000
@@ -233,6 +236,7 @@ class LearnerConfig:
     lr_decay_steps: int = 0
     lr_end: float = 0.0
     lr_decay_start: int = 0
+    advantage: float = 0.0
 
 
 @dataclass

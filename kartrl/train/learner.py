@@ -8,7 +8,12 @@ the same frames from the same state. For each loss step ``k`` (``B <= k <= L-2``
     y_k = r_k + gamma * (1 - terminated_k) * Q'(o_{k+1}, a*)
     a*  = argmax_a Q'(o_{k+1}, a)        (or argmax_a Q(o_{k+1}, a) with double DQN)
 
-and the loss is the mean over loss steps of ``w * (y_k - Q(o_k, a_k))**2`` (``huber``: the
+With ``learner.advantage > 0`` (advantage learning, Bellemare et al. 2016, "Increasing the
+action gap") the target also takes ``alpha * (max_a Q'(o_k, a) - Q'(o_k, a_k))`` off, so that
+an action worse than the greedy one is learnt as worse by more than it costs; the greedy action's
+target is unchanged.
+
+The loss is the mean over loss steps of ``w * (y_k - Q(o_k, a_k))**2`` (``huber``: the
 smooth-L1 of the difference), ``w`` the importance weight of the sequence. Steps outside the
 loss mask carry exactly zero loss and gradient.
 """
@@ -57,6 +62,7 @@ def sequence_targets(
     double_dqn: bool = False,
     n_step: int = 1,
     rescale: float = 0.0,
+    advantage: float = 0.0,
 ) -> torch.Tensor:
     """TD targets ``y`` of shape ``(N, L)``; column ``L-1`` is zero (it has no successor).
 
@@ -75,6 +81,9 @@ def sequence_targets(
         n_step: most reward steps per target (1: the paper's one-step Q-learning).
         rescale: with ``eps > 0`` the networks hold ``h(Q)`` (:func:`value_rescale`): the
             bootstrap values are unscaled, the return is summed, and the target is ``h`` of it.
+        advantage: advantage learning's ``alpha`` (``0``: off): the target of step ``t`` less
+            ``alpha * (max_a Q'(s_t, a) - Q'(s_t, a_t))``, in the networks' own values (after
+            ``h`` where rescaled).
     """
     with torch.no_grad():
         nxt = q_target[:, 1:]
@@ -103,6 +112,10 @@ def sequence_targets(
             y[:, t] = target
         if rescale > 0:
             y = value_rescale(y, rescale)
+        if advantage > 0:
+            here = q_target[:, :-1]
+            taken = here.gather(-1, batch.actions[:, :-1].unsqueeze(-1)).squeeze(-1)
+            y = y - advantage * (here.max(dim=-1).values - taken)
         return F.pad(y, (0, 1))
 
 
@@ -235,7 +248,7 @@ class Learner:
         self.online.train()
         q, q_target = self.q_values(batch)
         targets = sequence_targets(q, q_target, batch, t.gamma, t.double_dqn, t.n_step,
-                                   t.value_rescaling)  # fmt: skip
+                                   t.value_rescaling, t.advantage)  # fmt: skip
         loss, delta = sequence_loss(q, targets, batch, t.loss)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
