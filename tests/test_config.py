@@ -164,6 +164,7 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 4)
+    assert raceway.learner.advantage == 0.9 and mountain.learner.advantage == 0
     assert raceway.env.kwargs == mountain.env.kwargs == "offroad_cost=0.02"
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
@@ -208,9 +209,9 @@ ONE_COMMAND_MODELS = {
         "replay.capacity=30000",
         "env.kwargs=",
     ],
-    # trained before raceway's settings took a step size falling to 1e-5, the off-road cost and
-    # the mean of the last four; its mean was exported after the run (kartrl runs export
-    # --average 4)
+    # trained before raceway's settings took a step size falling to 1e-5, the off-road cost,
+    # the mean of the last four and advantage learning; its mean was exported after the run
+    # (kartrl runs export --average 4)
     "drqn-fine-raceway.h5": [
         "env.track=raceway",
         "run.seed=2",
@@ -218,8 +219,9 @@ ONE_COMMAND_MODELS = {
         "learner.lr_end=5e-5",
         "env.kwargs=",
         "run.end_average=0",
+        "learner.advantage=0",
     ],
-    "drqn-raceway.h5": ["env.track=raceway", "run.seed=15"],
+    "drqn-raceway.h5": ["env.track=raceway", "run.seed=36"],
 }
 
 

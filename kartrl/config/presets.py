@@ -16,7 +16,8 @@ Four presets exist:
     ratio of 2, the finish learnt as terminal, 800k env steps with the step size held at
     2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and mountain it trains
     longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
-    checkpoints as the run's model; on raceway with a cost for each frame off the road; on
+    checkpoints as the run's model; on raceway with a cost for each frame off the road and
+    advantage learning (alpha 0.9, widening the gaps between its actions' Q values); on
     mountain with sequences of 16, 5-step returns, the last four frames as conv1's input, 20
     evaluation races a checkpoint, a replay of 300k frames and the off-road cost
     (:data:`TRACK_SETTINGS`, applied under any ``--set``).
@@ -158,6 +159,12 @@ TRACK_SETTINGS = {
         # 5 % of its run's best (docs/training.md, "Raceway: the end rule on fresh seeds ...").
         # That rule has since given way to the mean as one more checkpoint, the run's model
         # where it ranks first (docs/training.md, "The run's model: whichever ranks first ...").
+        # Advantage learning (alpha 0.9: each target less 0.9 times the target network's gap
+        # from the best action to the one taken): on fresh seeds 36-38 the run's models held in
+        # 3 of 3 (10/10 each, median 117.64 s against the default's 120.15 s) and the last eight
+        # checkpoints finished 225 of 240 races against the best default triple's 208, by a rule
+        # committed before the runs (docs/plans/advantage-raceway.md; docs/training.md,
+        # "Raceway: advantage learning, fresh seeds 36-38, kept").
         "raceway": (
             "learner.gamma=0.97",
             "run.total_steps=1600000",
@@ -166,6 +173,7 @@ TRACK_SETTINGS = {
             "learner.lr_end=1e-5",
             "env.kwargs=offroad_cost=0.02",
             "run.end_average=4",
+            "learner.advantage=0.9",
         ),
         # Mountain's bends need braking well before them: gamma 0.9 (a horizon of about 1.3 s)
         # found no driver there by 800k in any seed; gamma 0.97 finished training races in
