@@ -27,7 +27,7 @@ from kartrl.evaluate.agents import make_race_agent
 
 sys.path.insert(0, str(Path(__file__).parent))
 from line_search import parse_seeds  # noqa: E402
-from time_lost import Trace, action_names, stretch_of, trace  # noqa: E402
+from time_lost import Trace, action_names, race_arguments, stretch_of, trace  # noqa: E402
 
 
 def gaps(traces: list[Trace], stretches: int) -> dict:
@@ -59,11 +59,7 @@ def gaps(traces: list[Trace], stretches: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--track", default="raceway")
-    parser.add_argument("--agent", default="drqn", help="a `kartrl race` DRQN agent")
-    parser.add_argument("--checkpoint", help="its model (default: the track's shipped one)")
-    parser.add_argument("--seeds", default="0-2", help="races, e.g. 0-9 or 0,3")
-    parser.add_argument("--stretches", type=int, default=20, help="per lap")
+    race_arguments(parser)  # --agent: a DRQN one (the others have no Q values)
     parser.add_argument("--json", type=Path, help="write the figures here")
     args = parser.parse_args()
 

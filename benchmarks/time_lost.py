@@ -189,13 +189,19 @@ def plot(track: str, driver: Trace, search: Trace, result: dict, mark: float, ou
     plt.close(fig)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def race_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a script that races one driver from some seeds and cuts its laps into
+    stretches: ``--track``, ``--agent``, ``--checkpoint``, ``--seeds``, ``--stretches``."""
     parser.add_argument("--track", default="raceway")
     parser.add_argument("--agent", default="drqn", help="a `kartrl race` agent")
     parser.add_argument("--checkpoint", help="its model (default: the track's shipped one)")
     parser.add_argument("--seeds", default="0-2", help="races, e.g. 0-9 or 0,3")
     parser.add_argument("--stretches", type=int, default=20, help="per lap")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    race_arguments(parser)
     parser.add_argument("--plans", type=Path, help="line_search.py's JSON (default: results/)")
     parser.add_argument("--mark", type=float, default=0.5, help="label losses over this (s)")
     parser.add_argument("--plot", type=Path, help="draw the track and the losses here (PNG)")
