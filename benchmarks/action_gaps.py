@@ -64,7 +64,8 @@ def main() -> None:
     args = parser.parse_args()
 
     agent = make_race_agent(args.agent, args.track, args.checkpoint)
-    traces = [trace(agent, args.track, s) for s in parse_seeds(args.seeds)]
+    seeds = parse_seeds(args.seeds)
+    traces = [trace(agent, args.track, s) for s in seeds]
     result = gaps(traces, args.stretches)
     names = action_names(agent) or [f"a{i}" for i in range(len(result["gap"]))]
     print(f"{args.track}, seeds {args.seeds}: {agent.name}'s Q values, best minus each action")
@@ -81,7 +82,7 @@ def main() -> None:
     )
     if args.json:
         out = {"track": args.track, "agent": agent.name, "checkpoint": args.checkpoint,
-               "seeds": parse_seeds(args.seeds), "stretches": args.stretches, "actions": names,
+               "seeds": seeds, "stretches": args.stretches, "actions": names,
                **result}  # fmt: skip
         args.json.write_text(json.dumps(out, indent=1) + "\n")
 
