@@ -164,7 +164,8 @@ def test_the_fast_preset_is_the_default_and_adds_its_track_settings_under_the_ov
     raceway = build_config("fast", ["env.track=raceway"])
     assert raceway.learner.gamma == 0.97 and raceway.run.total_steps == 1_600_000
     assert (raceway.learner.lr_end, raceway.run.end_average) == (1e-5, 4)
-    assert raceway.learner.advantage == 0.9 and mountain.learner.advantage == 0
+    assert raceway.learner.advantage == mountain.learner.advantage == 0.9
+    assert farm.learner.advantage == 0
     assert raceway.env.kwargs == mountain.env.kwargs == "offroad_cost=0.02"
     # what the user gives wins over the track's settings, whatever the order on the line
     mine = build_config("fast", ["learner.gamma=0.95", "env.track=mountain", "run.total_steps=9"])
@@ -191,10 +192,10 @@ def test_a_new_run_without_a_preset_records_the_fast_preset_and_its_track_settin
 ONE_COMMAND_MODELS = {
     "drqn-farm.h5": ["env.track=farm", "run.seed=2"],
     "drqn-fine-farm.h5": ["env.track=farm", "run.seed=0", "env.action_set=fine"],
-    "drqn-mountain.h5": ["env.track=mountain", "run.seed=28"],
+    "drqn-mountain.h5": ["env.track=mountain", "run.seed=31"],
     # trained before mountain's track settings took sequences of 16, 5-step returns, 4M env
     # steps, four stacked frames, a step size falling to 1e-5, the mean of the last four, 20
-    # evaluation races, a replay of 300k frames and the off-road cost
+    # evaluation races, a replay of 300k frames, the off-road cost and advantage learning
     "drqn-fine-mountain.h5": [
         "env.track=mountain",
         "run.seed=2",
@@ -208,6 +209,7 @@ ONE_COMMAND_MODELS = {
         "run.eval_episodes=5",
         "replay.capacity=30000",
         "env.kwargs=",
+        "learner.advantage=0",
     ],
     # trained before raceway's settings took a step size falling to 1e-5, the off-road cost,
     # the mean of the last four and advantage learning; its mean was exported after the run

@@ -16,11 +16,11 @@ Four presets exist:
     ratio of 2, the finish learnt as terminal, 800k env steps with the step size held at
     2.5e-4 to 400k and then falling to 5e-5. On the simulator's raceway and mountain it trains
     longer, with gamma 0.97, the step size falling to 1e-5 and the mean of the last four
-    checkpoints as the run's model; on raceway with a cost for each frame off the road and
-    advantage learning (alpha 0.9, widening the gaps between its actions' Q values); on
-    mountain with sequences of 16, 5-step returns, the last four frames as conv1's input, 20
-    evaluation races a checkpoint, a replay of 300k frames and the off-road cost
-    (:data:`TRACK_SETTINGS`, applied under any ``--set``).
+    checkpoints as the run's model, a cost for each frame off the road and advantage learning
+    (alpha 0.9, widening the gaps between its actions' Q values); on mountain also with
+    sequences of 16, 5-step returns, the last four frames as conv1's input, 20 evaluation races
+    a checkpoint and a replay of 300k frames (:data:`TRACK_SETTINGS`, applied under any
+    ``--set``).
 ``cpu``
     The first CPU recipe, the default until the ``fast`` preset. Same kernels, strides, heads
     and sequence scheme, but 72x136 grey input, narrower channels (16-32-32-64) and an LSTM of
@@ -199,6 +199,11 @@ TRACK_SETTINGS = {
         # and the last eight checkpoints finished 234 of 240 races, every one holding, by a
         # rule committed before the runs (docs/plans/both-mountain.md; docs/training.md,
         # "Mountain: the off-road cost on the 300k default, fresh seeds 27-29, kept").
+        # Advantage learning, as raceway's (alpha 0.9): on fresh seeds 30-32 the run's models held
+        # in 3 of 3 (10/10 each, median 119.59 s against 130.64 s) and the last eight checkpoints
+        # finished 240 of 240 races against 234, by a rule committed before the runs
+        # (docs/plans/advantage-mountain.md; docs/training.md, "Mountain: advantage learning,
+        # fresh seeds 30-32, kept").
         "mountain": (
             "learner.gamma=0.97",
             "replay.seq_len=16",
@@ -212,6 +217,7 @@ TRACK_SETTINGS = {
             "run.eval_episodes=20",
             "replay.capacity=300000",
             "env.kwargs=offroad_cost=0.02",
+            "learner.advantage=0.9",
         ),
     },
 }
